@@ -184,15 +184,17 @@ def _noise_floor(logp: np.ndarray, win: int, max_passes: int = 10) -> np.ndarray
     """The probes' noise floor under a log PSD: the running RESONANCE_BASELINE_PERCENTILE over
     ``win`` bins of the bins that do not stand RESONANCE_EDGE_RATIO above it (a hump would
     lift its own floor), found by repeating until those bins no longer change. Evaluated every
-    win/32 bins and interpolated (the floor varies slowly)."""
+    win/32 bins on every (win/256)-th bin of the window and interpolated (the floor varies
+    slowly)."""
     n = logp.size
     half = win // 2
     centres = np.unique(np.append(np.arange(0, n, max(1, win // 32)), n - 1))
+    every = max(1, win // 256)          # a percentile of 256 of the window's bins is as good
     hump = np.zeros(n, dtype=bool)
     floor = np.zeros(n)
     for _ in range(max_passes):
         kept = np.pad(np.where(hump, np.inf, logp), half, constant_values=np.inf)
-        rows = np.sort(sliding_window_view(kept, 2 * half + 1)[centres], axis=1)
+        rows = np.sort(sliding_window_view(kept, 2 * half + 1)[centres, ::every], axis=1)
         count = np.count_nonzero(np.isfinite(rows), axis=1)
         k = np.clip(np.round(RESONANCE_BASELINE_PERCENTILE / 100.0 * (count - 1)), 0, None)
         level = rows[np.arange(centres.size), k.astype(np.intp)]

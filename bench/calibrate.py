@@ -14,9 +14,12 @@ compared with ``/truth/signature`` after removing the mean and the once-per-revo
   paper's Fig. 17a), and the ratio ``improvement_vs_baseline`` of its error to the joint one;
 * ``convergence``: the joint error and its stated uncertainty for the first 5 … all revolutions;
 * ``runtime_s`` (joint), ``runtime_single_s``, ``baseline_runtime_s`` for the whole recording,
-  and ``realtime_factor`` = recorded seconds / joint calibration seconds (one process).
+  and ``realtime_factor`` = recorded seconds / joint calibration seconds (one process);
+* ``physics``: the joint error on the physics model (examples/paper-study/bench.toml, the
+  Timoshenko shaft on Hertz bearings) at 300 rpm, healthy and with the 2.8 mm × 20 µm
+  inner-ring defect whose orbit is as large as the signature (``--no-physics`` skips it).
 
-    python bench/calibrate.py [--duration S] [--json]
+    python bench/calibrate.py [--duration S] [--no-physics] [--json]
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ from sim.scenario import Scenario  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 FLUCTUATION = 0.01
+#: the physics-model recordings' speed: the slowest case reported failing the period check
+PHYSICS_RPM = 300.0
 
 
 def scenario(name: str, duration: float) -> Scenario:
@@ -50,6 +55,21 @@ def scenario(name: str, duration: float) -> Scenario:
     text = re.sub(r"speed_fluctuation = [0-9.e-]+", f"speed_fluctuation = {FLUCTUATION}", text)
     text = re.sub(r"duration_s = [0-9.e-]+", f"duration_s = {duration}", text)
     return Scenario.from_text(text, str(EXAMPLES / name))
+
+
+def beam_scenario(rpm: float, defect: tuple[float, float] | None, duration: float) -> Scenario:
+    """The paper study's physics-model bench at ``rpm``, healthy or with a (width, depth)
+    defect on the stationary inner ring."""
+    path = EXAMPLES / "paper-study" / "bench.toml"
+    text = path.read_text()
+    text = text.replace("speed_rpm = 500.0", f"speed_rpm = {rpm:.1f}")
+    text = re.sub(r"duration_s = [0-9.e-]+", f"duration_s = {duration}", text)
+    if defect is None:
+        text = text[:text.index("\n[defect]")]
+    else:
+        text = text.replace("width_m = 2.8e-3", f"width_m = {defect[0]!r}").replace(
+            "depth_m = 20e-6", f"depth_m = {defect[1]!r}")
+    return Scenario.from_text(text, str(path))
 
 
 def record(sc: Scenario) -> dict:
@@ -99,6 +119,7 @@ def calibrate(rec: dict, method: str, t_max: float | None = None) -> tuple[objec
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=10.0, help="emulated seconds (default 10)")
+    p.add_argument("--no-physics", action="store_true", help="skip the physics-model recordings")
     args = p.parse_args()
     healthy = record(scenario("paper-bench-healthy.toml", args.duration))
     defect = record(scenario("paper-bench.toml", args.duration))
@@ -140,6 +161,16 @@ def main() -> None:
         "duration_s": args.duration, "revolutions": est.revolutions,
         "speed_fluctuation": FLUCTUATION,
     }
+    if not args.no_physics:
+        phys = {"speed_rpm": PHYSICS_RPM, "defect": "2.8 mm x 20 um, inner ring"}
+        for key, defect in (("healthy", None), ("defect", (2.8e-3, 20e-6))):
+            e, err, dt = calibrate(record(beam_scenario(PHYSICS_RPM, defect, args.duration)),
+                                   "joint")
+            phys[f"residual_rms_rad_{key}"] = rms_over_sensors(err)
+            phys[f"residual_rms_rad_{key}_max"] = max(x["rms_rad"] for x in err.values())
+            phys[f"revolutions_{key}"] = e.revolutions
+            phys[f"runtime_{key}_s"] = dt
+        fig["physics"] = phys
     u = 1e6
     lines = [
         f"calibration on the emulator: {args.duration:g} s at 500 rpm, {FLUCTUATION:.0%} speed "
@@ -157,6 +188,11 @@ def main() -> None:
         f"  runtime: joint {t_joint:.2f} s, single {t_single:.2f} s, baseline {t_base:.3f} s "
         f"({fig['realtime_factor']:.1f}x real time, joint)",
     ]
+    if "physics" in fig:
+        ph = fig["physics"]
+        lines.append(f"  physics model, {PHYSICS_RPM:g} rpm, {ph['revolutions_healthy']} "
+                     f"revolutions: joint healthy {ph['residual_rms_rad_healthy'] * u:.3f}, "
+                     f"2.8 mm x 20 µm defect {ph['residual_rms_rad_defect'] * u:.3f} µrad")
     report(fig, args.json, lines)
 
 
