@@ -223,7 +223,8 @@ def sensor_angles(name: str, tick: np.ndarray, level: np.ndarray | None, start_t
                   gaps: np.ndarray | None = None, corrections: np.ndarray | None = None,
                   level0: int | None = None, pole_pairs: int = 1,
                   direction: int | None = None, allow_mismatch: bool = False,
-                  knots_per_rev: float = KNOTS_PER_REV) -> SensorAngles:
+                  knots_per_rev: float = KNOTS_PER_REV,
+                  period: np.ndarray | None = None) -> SensorAngles:
     """Angle samples of one sensor (arrays in, arrays out).
 
     ``tick``/``level``/``seq``: the decoded edges of the sensor's channel; ``gaps``: (n, 2)
@@ -233,10 +234,11 @@ def sensor_angles(name: str, tick: np.ndarray, level: np.ndarray | None, start_t
     (``corrections`` in table order, ``level0`` its level after edge 0, ``pole_pairs`` of the
     ring) the origin and direction are found on the data, every run after a gap is
     re-synchronised, and a table whose ring fingerprint does not match is refused unless
-    ``allow_mismatch``."""
+    ``allow_mismatch``. ``period``: the local edge period of the edges' intervals when known
+    (:attr:`calibration.sequence.CleanEdges.period`), else measured."""
     N = int(edges_per_rev)
     t = edge_times(tick, start_tick, clock_hz)
-    ec = count_edges(tick, level, seq, gaps, name=name)
+    ec = count_edges(tick, level, seq, gaps, name=name, period=period)
     if corrections is None:
         d = 1 if direction is None else int(direction)
         return SensorAngles(name, t, nominal_angles(ec.count, N, d), ec.count, d, False,

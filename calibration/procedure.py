@@ -45,11 +45,14 @@ class EdgeArrays:
 def prepare_sensor(name: str, edges: EdgeArrays, start_tick: int, clock_hz: float,
                    edges_per_rev: int, angle_rad: float, pole_pairs: int,
                    gaps: np.ndarray | None = None, check_period: bool = True,
-                   knots_per_rev: float = KNOTS_PER_REV) -> tuple[SensorEdges, EdgeCount, list[int]]:
+                   knots_per_rev: float = KNOTS_PER_REV, *, period: np.ndarray | None = None
+                   ) -> tuple[SensorEdges, EdgeCount, list[int]]:
     """Number one sensor's edges, check the revolution period, re-synchronise runs after gaps
-    on the signature pattern of the longest run; the estimator's input for that sensor."""
+    on the signature pattern of the longest run; the estimator's input for that sensor.
+    ``period``: the local edge period of the edges' intervals when known
+    (:attr:`calibration.sequence.CleanEdges.period`)."""
     N = int(edges_per_rev)
-    ec = count_edges(edges.tick, edges.level, edges.seq, gaps, name=name)
+    ec = count_edges(edges.tick, edges.level, edges.seq, gaps, name=name, period=period)
     t = edge_times(edges.tick, start_tick, clock_hz)
     runs = ec.runs()
     longest = max(range(len(runs)), key=lambda i: runs[i].stop - runs[i].start)
@@ -109,7 +112,7 @@ def estimate_from_edges(rig: object, edges: Mapping[str, EdgeArrays], start_tick
         se, ec, shifts = prepare_sensor(
             name, e, start_tick, clock_hz, rig.edges_per_rev(s), s.angle_rad,
             rig.encoder.pole_pairs, None if gaps is None else gaps.get(name), check_period,
-            knots_per_rev)
+            knots_per_rev, period=cl.period)
         inputs.append(se)
         # after re-synchronisation: the edges the numbering skips (the ring's, exactly, once
         # the runs are placed on the signature pattern)
@@ -230,13 +233,14 @@ def angles_from_edges(rig: object, edges: Mapping[str, EdgeArrays], start_tick: 
         e, cl = e.cleaned()
         if table is None:
             out[name] = sensor_angles(name, e.tick, e.level, start_tick, clock_hz, n, seq=e.seq,
-                                      gaps=g, direction=direction)
+                                      gaps=g, direction=direction, period=cl.period)
         else:
             st = table.sensor(name)
             out[name] = sensor_angles(name, e.tick, e.level, start_tick, clock_hz, n,
                                       seq=e.seq, gaps=g, corrections=st.corrections,
                                       level0=st.level0, pole_pairs=table.pole_pairs,
-                                      direction=direction, allow_mismatch=allow_mismatch)
+                                      direction=direction, allow_mismatch=allow_mismatch,
+                                      period=cl.period)
         out[name].glitch_pulses, out[name].out_of_order = cl.glitch_pulses, cl.out_of_order
     dirs = {a.direction for a in out.values()}
     if len(dirs) > 1:

@@ -86,8 +86,11 @@ class CleanEdges:
     ``seq`` (renumbered across the removed glitch edges), ``keep`` (mask over the input),
     ``glitch_pulses`` (pulses that passed the core's glitch filter, both edges removed),
     ``out_of_order`` (edges whose timestamp breaks the time order: damaged words) and
-    ``repaired`` (isolated sequence numbers and levels that disagreed with both neighbours)
-    and ``after_dropout`` (the first edge after each gap the core never saw, removed)."""
+    ``repaired`` (isolated sequence numbers and levels that disagreed with both neighbours),
+    ``after_dropout`` (the first edge after each gap the core never saw, removed) and
+    ``period``: :func:`local_period` of the kept edges' intervals (ticks), or None when edges
+    were removed after it was measured (:func:`count_edges` takes it instead of measuring it
+    again)."""
 
     tick: np.ndarray
     level: np.ndarray | None
@@ -97,6 +100,7 @@ class CleanEdges:
     out_of_order: int
     repaired: int = 0
     after_dropout: int = 0
+    period: np.ndarray | None = None
 
 
 def time_order(tick: np.ndarray) -> np.ndarray:
@@ -163,9 +167,17 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
     tk = t[idx]
     glitch = np.zeros(t.size, dtype=bool)
     n_pulses = 0
+    measured: list = [idx.size, None]     # the local period of the edges idx (measured once)
+
+    def period_of(k: np.ndarray) -> np.ndarray | None:
+        """The local period of edges t[k] when it is the one measured (edges are only ever
+        removed after it: the same count is the same edges), else None."""
+        return measured[1] if k.size == measured[0] else None
+
     if tk.size > 2:
         dt = np.diff(tk)
         period = local_period(dt)
+        measured[1] = period
         short = np.flatnonzero(dt < GLITCH_FRACTION * period)
         if short.size:
             cut = np.flatnonzero(np.diff(short) != 1)
@@ -206,7 +218,7 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
         sq = renumbered[k]
         # a lone damaged sequence number: it jumps away and straight back (the step across
         # it is 2) between normal intervals
-        one = _regular(t[k])
+        one = _regular(t[k], period_of(k))
         one[1:-1] &= (_step(sq[:-2], sq[1:-1]) != 1) & (_step(sq[1:-1], sq[2:]) != 1) & \
             (_step(sq[:-2], sq[2:]) == 2)
         renumbered[k[one]] = np.mod(sq[np.flatnonzero(one) - 1] + 1, SEQ_MOD)
@@ -225,34 +237,40 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
         k = np.flatnonzero(keep)
         dt = np.diff(t[k])
         steps = _step(renumbered[k[:-1]], renumbered[k[1:]])
-        back = np.flatnonzero((dt > JUMP_FACTOR * local_period(dt)) & (steps == 1)) + 1
+        pk = period_of(k)
+        back = np.flatnonzero((dt > JUMP_FACTOR * (local_period(dt) if pk is None else pk))
+                              & (steps == 1)) + 1
         keep[k[back]] = False
         n_after = int(back.size)
         # it took a sequence number of its own: the edges after it count one fewer
         gone = np.zeros(t.size, np.int64)
         gone[k[back]] = 1
         renumbered = np.mod(renumbered - (np.cumsum(gone) - gone), SEQ_MOD)
-    tk = t[keep]
-    out_seq = None if renumbered is None else renumbered[keep]
+    kept = np.flatnonzero(keep)
+    tk = t[kept]
+    out_period = period_of(kept)
+    out_seq = None if renumbered is None else renumbered[kept]
     out_level = None
     if level is not None:
-        out_level = np.asarray(level)[keep].copy()
+        out_level = np.asarray(level)[kept]
         if out_level.size >= 3 and np.mean(out_level[1:] != out_level[:-1]) > 0.9:
             # a lone damaged level: it breaks the alternation on both sides
             lv = out_level.astype(np.int8)
-            one = _regular(tk)
+            one = _regular(tk, out_period)
             one[1:-1] &= (lv[1:-1] == lv[:-2]) & (lv[1:-1] == lv[2:])
             out_level[one] ^= 1
             repaired += int(np.count_nonzero(one))
-    return CleanEdges(tk, out_level, out_seq, keep, n_pulses, n_order, repaired, n_after)
+    return CleanEdges(tk, out_level, out_seq, keep, n_pulses, n_order, repaired, n_after,
+                      out_period if tk.size > 2 else None)
 
 
-def _regular(tick: np.ndarray) -> np.ndarray:
-    """Edges whose intervals to both neighbours are normal (< 1.5 local periods)."""
+def _regular(tick: np.ndarray, period: np.ndarray | None = None) -> np.ndarray:
+    """Edges whose intervals to both neighbours are normal (< 1.5 local periods; ``period``:
+    the local period of these intervals when already measured)."""
     out = np.zeros(tick.size, bool)
     if tick.size >= 3:
         dt = np.diff(tick)
-        ok = dt < 1.5 * local_period(dt)
+        ok = dt < 1.5 * (local_period(dt) if period is None else period)
         out[1:-1] = ok[:-1] & ok[1:]
     return out
 
@@ -283,19 +301,22 @@ def _rate(tick: np.ndarray, lo: int, hi: int) -> float:
 
 def count_edges(tick: np.ndarray, level: np.ndarray | None = None,
                 seq: np.ndarray | None = None, gaps: np.ndarray | None = None,
-                name: str = "edges") -> EdgeCount:
+                name: str = "edges", *, period: np.ndarray | None = None) -> EdgeCount:
     """Number the captured edges of one channel, counting missing ones (see module docstring).
 
     ``tick``: int64 capture ticks, increasing; ``level``: level after each edge (uint8) or
     None; ``seq``: 15-bit sequence numbers or None; ``gaps``: (n, 2) tick ranges where the
-    recording reports missing data (overflow records, sequence jumps) or None."""
+    recording reports missing data (overflow records, sequence jumps) or None; ``period``:
+    :func:`local_period` of ``np.diff(tick)`` when the caller has it (:class:`CleanEdges`),
+    else measured here."""
     check_edges(tick, level, name)
     tick = np.asarray(tick, dtype=np.int64)
     n = tick.size
     if n < 2:
         raise EdgeDataError(f"{name}: {n} edges; a calibration needs a recording with edges")
     dt = np.diff(tick)
-    period = local_period(dt)
+    if period is None or np.shape(period) != dt.shape:
+        period = local_period(dt)
     suspect = dt > JUMP_FACTOR * period
     seq_step = None
     if seq is not None:

@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calibration.errors import EstimationError
-from calibration.speed import SmoothFit, fit_smooth
+from calibration.speed import SmoothFit, SmoothFitter
 
 TWO_PI = 2.0 * math.pi
 
@@ -157,6 +157,9 @@ class _Track:
     count: np.ndarray
     nominal: np.ndarray
     knot_s: float
+    pos: np.ndarray                      # count mod N of every edge
+    extra: np.ndarray                    # cos, sin of the nominal angle: the once-per-rev pair
+    fitter: SmoothFitter                 # the speed fit at these edges, factorised once
     fit: SmoothFit | None = None
     resid: np.ndarray | None = None
     c: np.ndarray | None = None          # count space (index n mod N), per iteration
@@ -185,8 +188,11 @@ def _track(src: SensorEdges, knots_per_rev: float) -> _Track:
                               f"needs at least {MIN_REVOLUTIONS + 1} (record longer)")
     period = _revolution_period_s(t, count, N)
     c0 = count - count[0]
-    return _Track(src=src, t=t, count=c0, nominal=TWO_PI * c0 / N,
-                  knot_s=period / knots_per_rev)
+    nominal = TWO_PI * c0 / N
+    extra = np.stack([np.cos(nominal), np.sin(nominal)])
+    knot_s = period / knots_per_rev
+    return _Track(src=src, t=t, count=c0, nominal=nominal, knot_s=knot_s, pos=np.mod(c0, N),
+                  extra=extra, fitter=SmoothFitter(t, knot_s, extra=extra))
 
 
 def _rev_rows(count: np.ndarray, N: int, shift: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -211,13 +217,10 @@ def _matrix(values: np.ndarray, first: np.ndarray, N: int) -> np.ndarray:
 def _spline_pass(tr: _Track) -> None:
     """Fit θ(t) to nominal + current signature (with the once-per-revolution component as its
     own regressor pair), and refresh the residual θ̂(t_n) − α_n."""
-    N = tr.src.edges_per_rev
-    c = np.zeros(N) if tr.c is None else tr.c
-    y = tr.nominal + c[np.mod(tr.count, N)]
-    extra = np.stack([np.cos(tr.nominal), np.sin(tr.nominal)])
-    tr.fit = fit_smooth(tr.t, y, tr.knot_s, extra=extra)
+    y = tr.nominal if tr.c is None else tr.nominal + tr.c[tr.pos]
+    tr.fit = tr.fitter.fit(y)
     tr.resid = tr.fit(tr.t) - tr.nominal
-    tr.once = extra.T @ tr.fit.extra_coef
+    tr.once = tr.fit.extra_coef @ tr.extra
 
 
 def _speed_range(tracks: Sequence[_Track]) -> tuple[float, float]:

@@ -2,8 +2,9 @@
 
 A least-squares cubic B-spline on uniform knots in time, with a tiny second-difference penalty
 on the coefficients (a P-spline) so that knot intervals without edges (a gap in the recording)
-stay well posed. The normal equations are banded (bandwidth 4) and are assembled with
-``np.bincount`` and solved with a banded Cholesky factorisation: O(n) in the number of edges.
+stay well posed. The normal equations are banded (bandwidth 4); one compiled pass over the
+samples assembles them (with the extra regressors' blocks) and they are solved with a banded
+Cholesky factorisation: O(n) in the number of edges.
 
 Why a spline in time with a few knots per revolution: the signature is periodic in angle at
 orders ≥ 1 (cycles per revolution) while inertia keeps speed fluctuations well below one order;
@@ -17,14 +18,19 @@ the nominal angle) are fitted together with the spline, exactly (block eliminati
 banded system); they model what is neither smooth nor part of the estimated signature (the
 once-per-revolution component, which the spline can only half follow at a few knots per
 revolution and which would otherwise leak into orders 2, 4, 5, … of the average).
+
+:class:`SmoothFitter` holds what does not depend on the fitted values (the factorised normal
+equations for given times, knots, weights and regressors), for a backfitting loop that fits
+new values at the same samples many times (:mod:`calibration.signature`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-from scipy.linalg import solveh_banded
+from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from calibration.errors import EdgeDataError
 
@@ -45,37 +51,286 @@ class SmoothFit:
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
         """Values of the fit at times ``t`` (s)."""
-        t = np.asarray(t, dtype=np.float64)
-        idx, basis = _basis(t, self.t0, self.h, self.coef.size - 3)
-        val = np.zeros(t.size)
-        for p in range(4):
-            val += basis[p] * self.coef[idx + p]
-        return val + self.slope * (t - self.t0) + self.intercept
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        return _evaluate(t.ravel(), self.t0, self.h, self.coef, self.slope, self.intercept,
+                         False).reshape(t.shape)
 
     def derivative(self, t: np.ndarray) -> np.ndarray:
         """First derivative dy/dt at ``t`` (units of y per s)."""
-        t = np.asarray(t, dtype=np.float64)
-        idx, dbasis = _basis(t, self.t0, self.h, self.coef.size - 3, derivative=True)
-        val = np.zeros(t.size)
-        for p in range(4):
-            val += dbasis[p] * self.coef[idx + p]
-        return val / self.h + self.slope
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        return _evaluate(t.ravel(), self.t0, self.h, self.coef, self.slope, self.intercept,
+                         True).reshape(t.shape)
 
 
-def _basis(t: np.ndarray, t0: float, h: float, n_int: int,
-           derivative: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Interval index and the 4 non-zero uniform cubic B-spline values (or derivatives)."""
-    u = (t - t0) / h
-    idx = np.clip(np.floor(u).astype(np.int64), 0, n_int - 1)
-    s = u - idx
-    s2 = s * s
-    if derivative:
-        b = np.stack([-0.5 * (1 - s) ** 2, 1.5 * s2 - 2 * s, -1.5 * s2 + s + 0.5, 0.5 * s2])
-    else:
+# The kernels below use the B-splines times 6 (integer coefficients: no division per sample)
+# and accumulate the sums of one knot interval in scalars until the interval changes (the
+# samples are in time order), so consecutive samples do not wait on each other's stores.
+@numba.njit(cache=True, nogil=True)
+def _interval(t, t0, inv_h, n_int):
+    """Knot interval of time t (clipped to the fitted span) and the position s in it (0..1)."""
+    u = (t - t0) * inv_h
+    j = np.floor(u)
+    if j < 0.0:
+        j = 0.0
+    elif j > n_int - 1:
+        j = float(n_int - 1)
+    return int(j), u - j
+
+
+@numba.njit(cache=True, nogil=True)
+def _evaluate(t, t0, h, coef, slope, intercept, derivative):
+    """Spline plus trend (or their derivative) at every time of t: the 4 non-zero uniform cubic
+    B-splines of each sample's interval."""
+    n_int = coef.size - 3
+    inv_h = 1.0 / h
+    out = np.empty(t.size)
+    for i in range(t.size):
+        j, s = _interval(t[i], t0, inv_h, n_int)
+        s2 = s * s
+        c0 = coef[j]
+        c1 = coef[j + 1]
+        c2 = coef[j + 2]
+        c3 = coef[j + 3]
+        if derivative:
+            r = 1.0 - s
+            v = -r * r * c0 + (3.0 * s2 - 4.0 * s) * c1 + (-3.0 * s2 + 2.0 * s + 1.0) * c2 \
+                + s2 * c3
+            out[i] = 0.5 * v * inv_h + slope
+        else:
+            r = 1.0 - s
+            s3 = s2 * s
+            v = r * r * r * c0 + (3.0 * s3 - 6.0 * s2 + 4.0) * c1 \
+                + (-3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0) * c2 + s3 * c3
+            out[i] = v * (1.0 / 6.0) + slope * (t[i] - t0) + intercept
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _trend(t, y, w):
+    """Weighted straight line through (t − t[0], y): (slope, intercept), two passes (centred
+    sums keep the precision of a long recording)."""
+    t0 = t[0]
+    sw = 0.0
+    st = 0.0
+    sy = 0.0
+    for i in range(t.size):
+        sw += w[i]
+        st += w[i] * (t[i] - t0)
+        sy += w[i] * y[i]
+    tm = st / sw
+    ym = sy / sw
+    var = 0.0
+    cov = 0.0
+    for i in range(t.size):
+        d = t[i] - t0 - tm
+        var += w[i] * d * d
+        cov += w[i] * d * (y[i] - ym)
+    slope = cov / var if var > 0.0 else 0.0
+    return slope, ym - slope * tm
+
+
+@numba.njit(cache=True, nogil=True)
+def _weighted_basis_sums(t, v, t0, h, n_int):
+    """Σ v_i·B_p(t_i) per coefficient (the B-splines times 6)."""
+    inv_h = 1.0 / h
+    out = np.zeros(n_int + 3)
+    a0 = a1 = a2 = a3 = 0.0
+    jp = -1
+    for i in range(t.size):
+        j, s = _interval(t[i], t0, inv_h, n_int)
+        if j != jp:
+            if jp >= 0:
+                out[jp] += a0
+                out[jp + 1] += a1
+                out[jp + 2] += a2
+                out[jp + 3] += a3
+            a0 = a1 = a2 = a3 = 0.0
+            jp = j
+        s2 = s * s
         s3 = s2 * s
-        b = np.stack([(1 - s) ** 3 / 6, (3 * s3 - 6 * s2 + 4) / 6,
-                      (-3 * s3 + 3 * s2 + 3 * s + 1) / 6, s3 / 6])
-    return idx, b
+        r = 1.0 - s
+        vi = v[i]
+        a0 += vi * (r * r * r)
+        a1 += vi * (3.0 * s3 - 6.0 * s2 + 4.0)
+        a2 += vi * (-3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0)
+        a3 += vi * s3
+    if jp >= 0:
+        out[jp] += a0
+        out[jp + 1] += a1
+        out[jp + 2] += a2
+        out[jp + 3] += a3
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _dot(a, b):
+    """Σ a·b with four partial sums (independent additions; no BLAS threads)."""
+    s0 = s1 = s2 = s3 = 0.0
+    n4 = a.size - a.size % 4
+    for i in range(0, n4, 4):
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+    for i in range(n4, a.size):
+        s0 += a[i] * b[i]
+    return (s0 + s1) + (s2 + s3)
+
+
+@numba.njit(cache=True, nogil=True)
+def _gram(t, w, X, t0, h, n_int):
+    """The banded BᵀWB (upper form for solveh_banded: ab[3 − d, j + d] = A[j, j + d]),
+    BᵀWX (n_coef, q) and XᵀWX (q, q)."""
+    n_coef = n_int + 3
+    q = X.shape[0]
+    inv_h = 1.0 / h
+    ab = np.zeros((4, n_coef))
+    # A[j + p, j + r] (r ≥ p) of one interval, in scalars: a<p><r>
+    a00 = a01 = a02 = a03 = a11 = a12 = a13 = a22 = a23 = a33 = 0.0
+    jp = -1
+    for i in range(t.size + 1):
+        if i < t.size:
+            j, s = _interval(t[i], t0, inv_h, n_int)
+        else:
+            j, s = -2, 0.0
+        if j != jp:
+            if jp >= 0:
+                ab[3, jp] += a00
+                ab[2, jp + 1] += a01
+                ab[1, jp + 2] += a02
+                ab[0, jp + 3] += a03
+                ab[3, jp + 1] += a11
+                ab[2, jp + 2] += a12
+                ab[1, jp + 3] += a13
+                ab[3, jp + 2] += a22
+                ab[2, jp + 3] += a23
+                ab[3, jp + 3] += a33
+            a00 = a01 = a02 = a03 = a11 = a12 = a13 = a22 = a23 = a33 = 0.0
+            jp = j
+        if i == t.size:
+            break
+        s2 = s * s
+        s3 = s2 * s
+        r = 1.0 - s
+        b0 = r * r * r
+        b1 = 3.0 * s3 - 6.0 * s2 + 4.0
+        b2 = -3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0
+        b3 = s3
+        wi = w[i]
+        w0 = wi * b0
+        w1 = wi * b1
+        w2 = wi * b2
+        w3 = wi * b3
+        a00 += w0 * b0
+        a01 += w0 * b1
+        a02 += w0 * b2
+        a03 += w0 * b3
+        a11 += w1 * b1
+        a12 += w1 * b2
+        a13 += w1 * b3
+        a22 += w2 * b2
+        a23 += w2 * b3
+        a33 += w3 * b3
+    ab *= 1.0 / 36.0
+    btx = np.zeros((n_coef, q))
+    xtx = np.zeros((q, q))
+    wx = np.empty(t.size)
+    for c in range(q):
+        for i in range(t.size):
+            wx[i] = w[i] * X[c, i]
+        btx[:, c] = _weighted_basis_sums(t, wx, t0, h, n_int) * (1.0 / 6.0)
+        for a in range(q):
+            xtx[a, c] = _dot(wx, X[a])
+    return ab, btx, xtx
+
+
+@numba.njit(cache=True, nogil=True)
+def _projections(t, y, w, X, t0, h, n_int, slope, intercept):
+    """BᵀW r and XᵀW r of the residual r = y − trend."""
+    q = X.shape[0]
+    wr = np.empty(t.size)
+    for i in range(t.size):
+        wr[i] = w[i] * (y[i] - (slope * (t[i] - t0) + intercept))
+    rhs = _weighted_basis_sums(t, wr, t0, h, n_int) * (1.0 / 6.0)
+    xtr = np.zeros(q)
+    for c in range(q):
+        xtr[c] = _dot(wr, X[c])
+    return rhs, xtr
+
+
+def _add_penalty(ab: np.ndarray) -> None:
+    """Second-difference penalty λ·DᵀD (bands 0..2) into the banded matrix, in place; keeps
+    empty knot intervals well posed."""
+    n_coef = ab.shape[1]
+    lam = PENALTY * max(float(ab[3].mean()), 1e-300)
+    diag = np.zeros(n_coef)
+    off1 = np.zeros(n_coef - 1)
+    diag[:-2] += 1.0
+    diag[1:-1] += 4.0
+    diag[2:] += 1.0
+    off1[:-1] -= 2.0
+    off1[1:] -= 2.0
+    ab[3] += lam * diag
+    ab[2, 1:] += lam * off1
+    ab[1, 2:] += lam
+
+
+class SmoothFitter:
+    """The least-squares smooth fit at fixed samples (see :func:`fit_smooth`), factorised once:
+    :meth:`fit` then costs two passes over the samples for each new ``y``."""
+
+    def __init__(self, t: np.ndarray, knot_spacing_s: float, weights: np.ndarray | None = None,
+                 extra: np.ndarray | None = None) -> None:
+        """``t``: sample times (s, increasing); ``knot_spacing_s`` (s); ``weights``: per-sample
+        weights or None; ``extra``: (q, n) further regressors or None."""
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        if t.ndim != 1:
+            raise EdgeDataError(f"fit_smooth: t must be 1-D, got shape {t.shape}")
+        if t.size < 8:
+            raise EdgeDataError(f"fit_smooth: {t.size} samples are too few for a smooth fit "
+                                "(need 8)")
+        if not knot_spacing_s > 0:
+            raise EdgeDataError(f"fit_smooth: knot spacing must be > 0 s, got {knot_spacing_s}")
+        w = np.ones(t.size) if weights is None else np.ascontiguousarray(weights, np.float64)
+        if w.shape != t.shape:
+            raise EdgeDataError(f"fit_smooth: weights have {w.size} samples, t {t.size}")
+        if extra is None:
+            X = np.zeros((0, t.size))
+        else:
+            X = np.ascontiguousarray(np.atleast_2d(extra), dtype=np.float64)
+            if X.shape[1] != t.size:
+                raise EdgeDataError(f"fit_smooth: extra regressors have {X.shape[1]} samples, "
+                                    f"t {t.size}")
+        self.t, self.w, self.X, self.has_extra = t, w, X, extra is not None
+        self.t0 = float(t[0])
+        span = float(t[-1] - self.t0)
+        self.n_int = max(1, int(round(span / knot_spacing_s)))
+        self.h = span / self.n_int if span > 0 else 1.0
+        ab, btx, xtx = _gram(t, w, X, self.t0, self.h, self.n_int)
+        _add_penalty(ab)
+        self.chol = cholesky_banded(ab, check_finite=False)
+        if self.has_extra:
+            # [A  BᵀX; XᵀB  XᵀX] [a; e] = [Bᵀr; Xᵀr]: eliminate a with the banded factorisation
+            self.btx = btx
+            self.a_btx = cho_solve_banded((self.chol, False), btx, check_finite=False)
+            self.schur = xtx - btx.T @ self.a_btx
+
+    def fit(self, y: np.ndarray) -> SmoothFit:
+        """The fit of values ``y`` (any unit) at the fitter's samples."""
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        if y.shape != self.t.shape:
+            raise EdgeDataError(f"fit_smooth: t has {self.t.size} samples, y has {y.size}")
+        # linear trend first: the spline then fits a small remainder, which keeps its precision
+        slope, intercept = _trend(self.t, y, self.w)
+        rhs, xtr = _projections(self.t, y, self.w, self.X, self.t0, self.h, self.n_int,
+                                slope, intercept)
+        a = cho_solve_banded((self.chol, False), rhs, check_finite=False)
+        if not self.has_extra:
+            return SmoothFit(t0=self.t0, h=self.h, coef=a, slope=slope, intercept=intercept)
+        e = np.linalg.solve(self.schur, xtr - self.btx.T @ a)
+        coef = a - self.a_btx @ e
+        return SmoothFit(t0=self.t0, h=self.h, coef=coef, slope=slope, intercept=intercept,
+                         extra_coef=e)
 
 
 def fit_smooth(t: np.ndarray, y: np.ndarray, knot_spacing_s: float,
@@ -87,70 +342,6 @@ def fit_smooth(t: np.ndarray, y: np.ndarray, knot_spacing_s: float,
     about one cycle per two knot spacings. ``weights``: optional per-sample weights.
     ``extra``: (q, n) further regressors fitted jointly; calling the result gives the smooth
     part only, their coefficients are in ``extra_coef``."""
-    t = np.asarray(t, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    if t.size != y.size:
-        raise EdgeDataError(f"fit_smooth: t has {t.size} samples, y has {y.size}")
-    if t.size < 8:
-        raise EdgeDataError(f"fit_smooth: {t.size} samples are too few for a smooth fit (need 8)")
-    if not knot_spacing_s > 0:
-        raise EdgeDataError(f"fit_smooth: knot spacing must be > 0 s, got {knot_spacing_s}")
-    w = np.ones(t.size) if weights is None else np.asarray(weights, dtype=np.float64)
-    t0 = float(t[0])
-    span = float(t[-1] - t0)
-    # linear trend first: the spline then fits a small remainder, which keeps its precision
-    tc = t - t0
-    sw = w.sum()
-    tm = (w * tc).sum() / sw
-    ym = (w * y).sum() / sw
-    var = (w * (tc - tm) ** 2).sum()
-    slope = float((w * (tc - tm) * (y - ym)).sum() / var) if var > 0 else 0.0
-    intercept = float(ym - slope * tm)
-    resid = y - (slope * tc + intercept)
-    n_int = max(1, int(round(span / knot_spacing_s)))
-    h = span / n_int if span > 0 else 1.0
-    n_coef = n_int + 3
-    idx, b = _basis(t, t0, h, n_int)
-    # banded normal equations, upper form for solveh_banded: ab[3 - d, j + d] = A[j, j + d]
-    ab = np.zeros((4, n_coef))
-    rhs = np.zeros(n_coef)
-    for p in range(4):
-        wb = w * b[p]
-        rhs += np.bincount(idx + p, wb * resid, minlength=n_coef)
-        for q in range(p, 4):
-            d = q - p
-            ab[3 - d, d:] += np.bincount(idx + p, wb * b[q], minlength=n_coef)[:n_coef - d]
-    # second-difference penalty λ·DᵀD (bands 0..2); keeps empty knot intervals well posed
-    lam = PENALTY * max(float(ab[3].mean()), 1e-300)
-    k = np.arange(n_coef - 2)
-    diag = np.zeros(n_coef)
-    off1 = np.zeros(n_coef - 1)
-    off2 = np.zeros(n_coef - 2)
-    np.add.at(diag, k, 1.0)
-    np.add.at(diag, k + 1, 4.0)
-    np.add.at(diag, k + 2, 1.0)
-    np.add.at(off1, k, -2.0)
-    np.add.at(off1, k + 1, -2.0)
-    off2 += 1.0
-    ab[3] += lam * diag
-    ab[2, 1:] += lam * off1
-    ab[1, 2:] += lam * off2
-    if extra is None:
-        coef = solveh_banded(ab, rhs, check_finite=False)
-        return SmoothFit(t0=t0, h=h, coef=coef, slope=slope, intercept=intercept)
-    X = np.atleast_2d(np.asarray(extra, dtype=np.float64))
-    if X.shape[1] != t.size:
-        raise EdgeDataError(f"fit_smooth: extra regressors have {X.shape[1]} samples, t {t.size}")
-    # [A  BᵀX; XᵀB  XᵀX] [a; e] = [Bᵀr; Xᵀr]: eliminate a with the banded factorisation
-    q = X.shape[0]
-    BtX = np.zeros((n_coef, q))
-    for p in range(4):
-        for j in range(q):
-            BtX[:, j] += np.bincount(idx + p, w * b[p] * X[j], minlength=n_coef)
-    sol = solveh_banded(ab, np.column_stack([rhs, BtX]), check_finite=False)
-    XtX = (X * w) @ X.T
-    Xtr = (X * w) @ resid
-    schur = XtX - BtX.T @ sol[:, 1:]
-    e = np.linalg.solve(schur, Xtr - BtX.T @ sol[:, 0])
-    coef = sol[:, 0] - sol[:, 1:] @ e
-    return SmoothFit(t0=t0, h=h, coef=coef, slope=slope, intercept=intercept, extra_coef=e)
+    if np.size(t) != np.size(y):
+        raise EdgeDataError(f"fit_smooth: t has {np.size(t)} samples, y has {np.size(y)}")
+    return SmoothFitter(t, knot_spacing_s, weights, extra).fit(y)
