@@ -24,7 +24,7 @@ from analysis.indicators import (ENERGY_UNIT_M2, Ellipse, SpectralIndicator, pca
                                  spectral_indicator)
 from analysis.orbit import Orbit, resample_signal
 from analysis.order import (DETECT_RATIO, AngleGrid, FaultOrderEstimate, OrderSignal,
-                            OrderSpectrum, PeriodicAverage, angle_grid, anti_alias, cage_order,
+                            OrderSpectrum, PeriodicAverage, angle_grid, anti_alias_xy, cage_order,
                             estimate_fault_order, lowpass_orders, notch, order_psd,
                             periodic_average, resample_on, synchronous_average)
 from analysis.probes import ProbeOrbit, find_resonances
@@ -179,10 +179,13 @@ def _order_residual(label: str, grid: AngleGrid, t: np.ndarray, z: np.ndarray
 
 
 def _source(label: str, grid: AngleGrid, t: np.ndarray, z: np.ndarray, settings: Settings,
-            fault_order: float | None, skip_orders: tuple[tuple[float, float], ...] = ()
+            fault_order: float | None, skip_orders: tuple[tuple[float, float], ...] = (),
+            done: tuple[tuple[OrderSignal, np.ndarray, np.ndarray], OrderSpectrum] | None = None
             ) -> tuple[SourceResult, float]:
+    """The chain for one source; ``done``: its order-domain residual and PSD when they are
+    already known (the probes' first pass, when no notch changed them)."""
     spr = grid.samples_per_rev
-    osig, sync, resid = _order_residual(label, grid, t, z)
+    osig, sync, resid = done[0] if done is not None else _order_residual(label, grid, t, z)
     # harmonics whose search band falls in a notched band cannot vote for the fault order
     delta = settings.search_halfwidth or 0.03 * settings.fault_order
     ks = tuple(k for k in settings.search_harmonics
@@ -197,7 +200,7 @@ def _source(label: str, grid: AngleGrid, t: np.ndarray, z: np.ndarray, settings:
         # at whichever noise peak won
         f0 = own.estimated if own.detected else settings.fault_order
     cage = periodic_average(resid, spr / cage_order(f0, settings.n_elements))
-    spectrum = order_psd(resid, spr, settings.segment_revs)
+    spectrum = done[1] if done is not None else order_psd(resid, spr, settings.segment_revs)
     defect = lowpass_orders(resid, spr, (settings.band_harmonics + 0.5) * f0)
     res = SourceResult(
         label=label, order=osig, sync=sync, residual=resid, defect=defect, cage=cage,
@@ -236,12 +239,13 @@ def diagnose(orbit: Orbit, settings: Settings, probes: ProbeOrbit | None = None)
         rev_hz = 1.0 / np.diff(grid.t[::spr])
         speed = (float(rev_hz.min()), float(rev_hz.max()))
         # nothing above the angle grid's Nyquist order may fold back into the orders
-        pt, pz = anti_alias(probes.t, probes.x + 1j * probes.y, 0.8 * spr / 2 * speed[0])
+        pt, pz = anti_alias_xy(probes.t, probes.x, probes.y, 0.8 * spr / 2 * speed[0])
         fs = (pt.size - 1) / float(pt[-1] - pt[0])
+        first = None
         if settings.probe_notch_hz == "auto":
-            _, _, first = _order_residual("probes", grid, pt, pz)
-            found = find_resonances(order_psd(first, spr, settings.segment_revs), angle.spectrum,
-                                    speed, max_order=0.7 * spr / 2)
+            first_res = _order_residual("probes", grid, pt, pz)
+            first = (first_res, order_psd(first_res[2], spr, settings.segment_revs))
+            found = find_resonances(first[1], angle.spectrum, speed, max_order=0.7 * spr / 2)
             bands = tuple((lo, min(hi, 0.49 * fs)) for lo, hi in found if lo < 0.49 * fs)
             if bands:
                 notes.append("probe resonance removed (found where the probes exceed the angle "
@@ -251,7 +255,9 @@ def diagnose(orbit: Orbit, settings: Settings, probes: ProbeOrbit | None = None)
         if bands:
             pz = notch(pz, fs, bands)
         skip = tuple((lo / speed[1], hi / speed[0]) for lo, hi in bands)
-        prob, _ = _source("probes", grid, pt, pz, settings, f0, skip)
+        # without a notch the first pass already is the probes' order-domain residual and PSD
+        prob, _ = _source("probes", grid, pt, pz, settings, f0, skip,
+                          done=first if not bands else None)
     e = angle.ellipse
     if angle.fault.detected and e.sided:
         notes.append(f"defect axis {e.axis_deg:.1f}° (the defect lies on it); the larger "

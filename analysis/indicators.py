@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from analysis import kernels
 from analysis.errors import SignalError
 from analysis.order import OrderSpectrum
 
@@ -70,22 +71,19 @@ class Ellipse:
 def pca_ellipse(x: np.ndarray, y: np.ndarray) -> Ellipse:
     """PCA ellipse of orbit points (x, y in m), Eq. 18. The points are centred first (the paper's
     signals are already zero-mean residuals; centring makes that explicit)."""
-    # contiguous copies: the real and imaginary parts of a complex orbit are strided views,
-    # on which dot products take a slow path
-    x = np.ascontiguousarray(x, dtype=float)
-    y = np.ascontiguousarray(y, dtype=float)
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
     if x.shape != y.shape or x.size < 3:
         raise SignalError(f"PCA needs matching x and y with >= 3 points, got {x.shape} and {y.shape}")
-    xc, yc = x - x.mean(), y - y.mean()
-    # einsum, not BLAS: a threaded level-1 BLAS call costs milliseconds on a busy machine
-    sxx, syy, sxy = (float(np.einsum("i,i->", a, b)) / x.size
-                     for a, b in ((xc, xc), (yc, yc), (xc, yc)))
+    # one compiled pass for the covariance, one for the projection's moments (strided views,
+    # e.g. the parts of a complex orbit, need no copies)
+    x, y = x.reshape(-1), y.reshape(-1)
+    mx, my, sxx, syy, sxy = kernels.second_moments(x, y)
     cov = np.array([[sxx, sxy], [sxy, syy]])
     w, v = np.linalg.eigh(cov)
     major = v[:, 1]
-    z = xc * major[0] + yc * major[1]
-    sd = float(np.std(z))
-    skew = float(np.mean(z * z * z) / sd ** 3) if sd > 0 else 0.0   # z**3: slow libm pow
+    sd, m3 = kernels.projection_moments(x, y, mx, my, float(major[0]), float(major[1]))
+    skew = float(m3 / sd ** 3) if sd > 0 else 0.0
     if skew < 0:
         major = -major
         skew = -skew

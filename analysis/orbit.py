@@ -33,9 +33,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
-from scipy.ndimage import map_coordinates, spline_filter1d
 
+from analysis import kernels
 from analysis.errors import IllConditionedLayoutWarning, LayoutError, SignalError
+from analysis.splines import UniformSpline, not_a_knot
 
 #: condition number of P above which the layout is reported as ill-conditioned (the 120° layout
 #: has √2; three sensors within ~70° of each other exceed 10, i.e. ≥ 7× the ideal noise gain)
@@ -201,17 +202,22 @@ def resample_signal(t: np.ndarray, values: np.ndarray, t_new: np.ndarray,
     """Interpolate samples (t strictly increasing, s) at ``t_new``: ``cubic`` (interpolating
     cubic spline: not-a-knot, or for uniformly spaced samples the B-spline form), ``pchip``
     (monotone) or ``linear``. ``values`` may be real or complex, (N,) or (N, C)."""
-    t = np.asarray(t, dtype=float)
-    if t.size < 4:
+    t = np.ascontiguousarray(t, dtype=float)
+    if t.ndim != 1 or t.size < 4:
         raise SignalError(f"{name}: needs at least 4 samples, got {t.size}")
-    if not np.all(np.diff(t) > 0):
-        i = int(np.flatnonzero(np.diff(t) <= 0)[0])
-        raise SignalError(f"{name}: sample times are not strictly increasing (at index {i + 1}, "
-                          f"t = {t[i + 1]:.9f} s); check the recording's edges")
+    bad, worst = kernels.step_check(t)
+    if bad >= 0:
+        raise SignalError(f"{name}: sample times are not strictly increasing (at index {bad}, "
+                          f"t = {t[bad]:.9f} s); check the recording's edges")
     if method == "cubic":
         dt = (t[-1] - t[0]) / (t.size - 1)
-        if np.max(np.abs(np.diff(t) - dt)) < 1e-6 * dt:
+        if worst < 1e-6 * dt:
             return uniform_cubic(values, (np.asarray(t_new, dtype=float) - t[0]) / dt)
+        v = np.asarray(values)
+        if v.ndim == 1 and np.iscomplexobj(v):
+            return not_a_knot(t, v.real, t_new) + 1j * not_a_knot(t, v.imag, t_new)
+        if v.ndim == 1:
+            return not_a_knot(t, v, t_new)
         return CubicSpline(t, values, axis=0)(t_new)
     if method == "pchip":
         return PchipInterpolator(t, values, axis=0)(t_new)
@@ -225,21 +231,10 @@ def resample_signal(t: np.ndarray, values: np.ndarray, t_new: np.ndarray,
 
 def uniform_cubic(values: np.ndarray, pos: np.ndarray) -> np.ndarray:
     """Interpolating cubic spline of uniformly spaced samples at fractional indices ``pos``
-    (B-spline prefilter and evaluation in scipy.ndimage: the same interpolant as a cubic spline
-    away from the ends, ten times faster than building one)."""
-    v = np.asarray(values)
-    if np.iscomplexobj(v):
-        return uniform_cubic(v.real, pos) + 1j * uniform_cubic(v.imag, pos)
-    if v.ndim > 1:
-        return np.stack([uniform_cubic(v[:, j], pos) for j in range(v.shape[1])], axis=1)
-    v = v.astype(float)
-    # point-reflect a few samples past each end: keeps value and slope continuous there, so
-    # the ends are as good as the not-a-knot spline's (plain mirroring would put a kink there)
-    pad = min(16, v.size - 1)
-    ext = np.concatenate([2 * v[0] - v[pad:0:-1], v, 2 * v[-1] - v[-2:-pad - 2:-1]])
-    coef = spline_filter1d(ext, 3, mode="mirror")
-    return map_coordinates(coef, [np.asarray(pos, dtype=float) + pad], order=3, mode="mirror",
-                           prefilter=False)
+    (the B-spline form, :class:`analysis.splines.UniformSpline`: the same interpolant as a
+    cubic spline away from the ends, a fraction of the cost of building one). ``values``: real
+    or complex, (N,) or (N, C)."""
+    return UniformSpline(values)(pos)
 
 
 # -- the whole step ------------------------------------------------------------------------------

@@ -9,17 +9,21 @@ average over revolutions is a reshape.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy import fft as sfft
 from scipy import signal as sps
 from scipy.interpolate import CubicSpline
 
+from analysis import kernels
 from analysis.errors import FaultOrderError, SignalError
-from analysis.orbit import resample_signal, uniform_cubic
+from analysis.orbit import resample_signal
+from analysis.splines import UniformSpline
 
 
 @dataclass
@@ -113,13 +117,7 @@ def _invert(t_ref: np.ndarray, th: np.ndarray, targets: np.ndarray) -> np.ndarra
     dt = (t_ref[-1] - t_ref[0]) / (t_ref.size - 1)
     if t_ref.size < 8 or np.max(np.abs(np.diff(t_ref) - dt)) > 1e-6 * dt:
         return CubicSpline(th, t_ref)(targets)
-    t = np.interp(targets, th, t_ref)
-    slope = np.diff(th) / dt
-    for _ in range(2):
-        pos = (t - t_ref[0]) / dt
-        i = np.clip(pos.astype(np.int64), 0, slope.size - 1)
-        t = t - (uniform_cubic(th, pos) - targets) / slope[i]
-    return t
+    return UniformSpline(th).invert(t_ref[0], dt, targets, np.interp(targets, th, t_ref), 2)
 
 
 def resample_on(grid: AngleGrid, t: np.ndarray, values: np.ndarray, method: str = "cubic",
@@ -158,9 +156,9 @@ def synchronous_average(values: np.ndarray, samples_per_rev: int) -> tuple[np.nd
     if n < 1 or n * samples_per_rev != v.shape[0]:
         raise SignalError(f"synchronous average needs whole revolutions of {samples_per_rev} "
                           f"samples, got {v.shape[0]} samples")
-    pattern = v.reshape(n, samples_per_rev, *v.shape[1:]).mean(axis=0)
-    resid = v - np.tile(pattern, (n,) + (1,) * (v.ndim - 1))
-    return pattern, resid
+    whole = v.reshape(n, samples_per_rev, *v.shape[1:])
+    pattern = whole.mean(axis=0)
+    return pattern, (whole - pattern).reshape(v.shape)
 
 
 @dataclass
@@ -206,8 +204,10 @@ def periodic_average(values: np.ndarray, period_samples: float,
         raise SignalError(f"signal ({v.shape[0]} samples) is shorter than one period "
                           f"({period_samples:.1f} samples); record longer")
     m = samples_per_period or int(math.ceil(period_samples))
+    if v.shape[0] < 4:
+        raise SignalError(f"periodic average: needs at least 4 samples, got {v.shape[0]}")
     pos = np.arange(n_per * m) * (period_samples / m)
-    at = resample_signal(np.arange(v.shape[0], dtype=float), v, pos, "cubic", "periodic average")
+    at = UniformSpline(v)(pos)
     pattern = at.reshape(n_per, m, *v.shape[1:]).mean(axis=0)
     return PeriodicAverage(pattern=pattern, n_periods=n_per, period_samples=float(period_samples),
                            samples_per_period=m, n_samples=int(v.shape[0]))
@@ -217,36 +217,71 @@ def _fft_filter(values: np.ndarray, fs_hz: float, gain: Callable[[np.ndarray], n
                 keep: int | None = None) -> np.ndarray:
     """Zero-phase filtering by FFT: the straight line through the end samples is removed
     first (so the circular FFT sees no jump at the ends) and added back; ``gain(f)`` multiplies
-    the spectrum (f in Hz, signed); with ``keep``, only the ``keep`` lowest-frequency bins are
-    kept (the gain is evaluated on those only) and transformed back, i.e. the result is
+    the spectrum (f in Hz, signed; it must be even in f: a real signal is filtered through its
+    real FFT, which holds f >= 0 only); with ``keep``, only the ``keep`` lowest-frequency bins
+    are kept (the gain is evaluated on those only) and transformed back, i.e. the result is
     decimated to ``keep`` samples over the same span."""
     v = np.asarray(values)
-    n = v.shape[0]
-    ramp = np.arange(n) / (n - 1)
-    if v.ndim > 1:
-        ramp = ramp[:, None]
-    spec = sfft.fft(v - (v[0] + (v[-1] - v[0]) * ramp), axis=0)
+    return _filter_flat(_without_line(v), v[0], v[-1], fs_hz, gain, keep,
+                        real=not np.iscomplexobj(v))
+
+
+def _filter_flat(flat: np.ndarray, first, last, fs_hz: float,
+                 gain: Callable[[np.ndarray], np.ndarray], keep: int | None,
+                 real: bool) -> np.ndarray:
+    """:func:`_fft_filter` of the signal whose line-free part is ``flat`` (overwritten) and
+    whose end samples are ``first`` and ``last``."""
+    n = flat.shape[0]
     if keep is None:
-        f = sfft.fftfreq(n, d=1.0 / fs_hz)
-        spec *= gain(f)
-        out = sfft.ifft(spec, axis=0) + (v[0] + (v[-1] - v[0]) * ramp)
-        return out if np.iscomplexobj(v) else out.real
+        if real:
+            spec = sfft.rfft(flat, axis=0, overwrite_x=True)
+            spec *= gain(sfft.rfftfreq(n, d=1.0 / fs_hz))
+            out = sfft.irfft(spec, n, axis=0, overwrite_x=True)
+        else:
+            spec = sfft.fft(flat, axis=0, overwrite_x=True)
+            spec *= gain(sfft.fftfreq(n, d=1.0 / fs_hz))
+            out = sfft.ifft(spec, axis=0, overwrite_x=True)
+        return _add_line(out, first, last, 1, n - 1)
     half = keep // 2
     lo = half + 1                       # bins 0..half
     hi = half - (keep % 2 == 0)         # bins −hi..−1
-    cut = np.concatenate([spec[:lo], spec[n - hi:]], axis=0) if hi else spec[:lo].copy()
-    f = np.concatenate([np.arange(lo), np.arange(-hi, 0)]) * (fs_hz / n)
-    cut *= gain(f)
-    out = sfft.ifft(cut, axis=0) * (keep / n)
+    if real:
+        cut = sfft.rfft(flat, axis=0, overwrite_x=True)[:lo]
+        cut *= gain(np.arange(lo) * (fs_hz / n))
+        # the Nyquist bin of an even ``keep`` counts once, as in the complex transform
+        out = sfft.irfft(cut, keep, axis=0, overwrite_x=True) * (keep / n)
+    else:
+        spec = sfft.fft(flat, axis=0, overwrite_x=True)
+        cut = np.concatenate([spec[:lo], spec[n - hi:]], axis=0) if hi else spec[:lo].copy()
+        cut *= gain(np.concatenate([np.arange(lo), np.arange(-hi, 0)]) * (fs_hz / n))
+        out = sfft.ifft(cut, axis=0, overwrite_x=True)
+        out *= keep / n
     # the line at the decimated instants t0 + j·n/(keep·fs), j = 0..keep−1
-    r = np.arange(keep) * n / (keep * (n - 1))
-    out = out + v[0] + (v[-1] - v[0]) * (r[:, None] if v.ndim > 1 else r)
-    return out if np.iscomplexobj(v) else out.real
+    return _add_line(out, first, last, n, keep * (n - 1))
 
 
-def _taper(x: np.ndarray) -> np.ndarray:
-    """Raised-cosine step: 0 for x ≤ 0, 1 for x ≥ 1."""
-    return np.where(x <= 0, 0.0, np.where(x >= 1, 1.0, 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0, 1))))
+def _without_line(v: np.ndarray) -> np.ndarray:
+    """``v`` minus the straight line through its end samples (a new array; along axis 0)."""
+    n = v.shape[0]
+    if v.ndim == 1 and v.dtype in (np.float64, np.complex128):
+        out = np.empty_like(v)
+        kernels.sub_line(v, out)
+        return out
+    ramp = np.arange(n) / (n - 1)
+    if v.ndim > 1:
+        ramp = ramp.reshape((n,) + (1,) * (v.ndim - 1))
+    return v - (v[0] + (v[-1] - v[0]) * ramp)
+
+
+def _add_line(out: np.ndarray, first, last, num: int, den: int) -> np.ndarray:
+    """``out`` plus the line first + (last − first)·j·num/den at its samples j (along axis
+    0), in place."""
+    if out.ndim == 1 and out.dtype in (np.float64, np.complex128):
+        kernels.add_line(out, out.dtype.type(first), out.dtype.type(last), num, den)
+        return out
+    r = np.arange(out.shape[0]) * num / den
+    out += first + (last - first) * r.reshape((r.size,) + (1,) * (out.ndim - 1))
+    return out
 
 
 #: relative width of the raised-cosine edges of the FFT filters (fraction of the band width,
@@ -273,10 +308,9 @@ def notch(values: np.ndarray, fs_hz: float, bands_hz: Sequence[tuple[float, floa
 
     def gain(f: np.ndarray) -> np.ndarray:
         g = np.ones(f.size)
-        af = np.abs(f)
+        f = np.ascontiguousarray(f, dtype=np.float64)
         for lo, hi in bands_hz:
-            w = max(EDGE_FRACTION * (hi - lo), df)
-            g *= np.maximum(_taper((lo - af) / w), _taper((af - hi) / w))
+            kernels.notch_gain(f, float(lo), float(hi), max(EDGE_FRACTION * (hi - lo), df), g)
         return g[:, None] if v.ndim > 1 else g
 
     return _fft_filter(v, fs_hz, gain)
@@ -291,29 +325,72 @@ def anti_alias(t: np.ndarray, values: np.ndarray, cutoff_hz: float) -> tuple[np.
     unchanged when the signal is already that slow."""
     t = np.asarray(t, dtype=float)
     v = np.asarray(values)
+    keep, fs = _decimation(t, cutoff_hz)
+    if keep is None:
+        return t, v
+    out = _fft_filter(v, fs, _anti_alias_gain(cutoff_hz), keep)
+    return _decimated_times(t, keep, fs), out
+
+
+def anti_alias_xy(t: np.ndarray, x: np.ndarray, y: np.ndarray,
+                  cutoff_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`anti_alias` of x + iy (x, y real, (N,), e.g. a probe orbit in m), without building
+    x + iy first."""
+    t = np.asarray(t, dtype=float)
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    keep, fs = _decimation(t, cutoff_hz)
+    if keep is None:
+        return t, x + 1j * y
+    flat = np.empty(x.size, dtype=np.complex128)
+    kernels.xy_sub_line(x, y, flat)
+    first, last = complex(x[0], y[0]), complex(x[-1], y[-1])
+    out = _filter_flat(flat, first, last, fs, _anti_alias_gain(cutoff_hz), keep, real=False)
+    return _decimated_times(t, keep, fs), out
+
+
+def _decimation(t: np.ndarray, cutoff_hz: float) -> tuple[int | None, float]:
+    """Samples kept by :func:`anti_alias` (None: leave the signal as it is) and the rate (Hz)."""
     n = t.size
-    span = float(t[-1] - t[0])
-    fs = (n - 1) / span
+    fs = (n - 1) / float(t[-1] - t[0])
     keep = int(math.ceil(2.5 * cutoff_hz * n / fs))
     if keep >= n or keep < 8:
-        return t, v
-    keep = sfft.next_fast_len(keep)
+        return None, fs
+    return sfft.next_fast_len(keep), fs
 
+
+def _anti_alias_gain(cutoff_hz: float) -> Callable[[np.ndarray], np.ndarray]:
+    """Gain of :func:`anti_alias`: flat to 0.9·cutoff, raised cosine to zero at the cutoff."""
     def gain(f: np.ndarray) -> np.ndarray:
-        return 1.0 - _taper((np.abs(f) - 0.9 * cutoff_hz) / (0.1 * cutoff_hz))
+        g = np.empty(f.size)
+        kernels.raised_cosine_lowpass(np.ascontiguousarray(f, dtype=np.float64),
+                                      0.9 * cutoff_hz, 0.1 * cutoff_hz, g)
+        return g
+    return gain
 
-    out = _fft_filter(v, fs, gain, keep)
-    return t[0] + np.arange(keep) * (n / keep) / fs, out
+
+def _decimated_times(t: np.ndarray, keep: int, fs: float) -> np.ndarray:
+    """Instants (s) of :func:`anti_alias`'s ``keep`` output samples over the span of ``t``."""
+    n = t.size
+    return t[0] + np.arange(keep) * (n / keep) / fs
 
 
 def lowpass_orders(values: np.ndarray, samples_per_rev: int, max_order: float) -> np.ndarray:
     """Ideal (FFT) band limit of an order-domain signal to |order| ≤ ``max_order``."""
     v = np.asarray(values)
-    spec = np.fft.fft(v, axis=0)
-    f = np.fft.fftfreq(v.shape[0], d=1.0 / samples_per_rev)
-    spec[np.abs(f) > max_order] = 0
-    out = np.fft.ifft(spec, axis=0)
-    return out if np.iscomplexobj(v) else out.real
+    n = v.shape[0]
+    if not np.iscomplexobj(v):
+        spec = sfft.rfft(v, axis=0)
+        spec[sfft.rfftfreq(n, d=1.0 / samples_per_rev) > max_order] = 0
+        return sfft.irfft(spec, n, axis=0, overwrite_x=True)
+    spec = sfft.fft(v, axis=0)
+    # the bins above the band form one run in the FFT's order (positive orders rise to the
+    # Nyquist order, then the negative ones rise from −Nyquist): zero that run
+    f = sfft.fftfreq(n, d=1.0 / samples_per_rev)
+    out_of_band = np.flatnonzero(np.abs(f) > max_order)
+    if out_of_band.size:
+        spec[out_of_band[0]:out_of_band[-1] + 1] = 0
+    return sfft.ifft(spec, axis=0, overwrite_x=True)
 
 
 # -- fault order ------------------------------------------------------------------------------
@@ -359,21 +436,39 @@ def _spectrum(values: np.ndarray, samples_per_rev: int, pad: int,
     back to a short time signal and zero-padded (the same interpolation as padding the whole
     record, at a fraction of the cost)."""
     v = np.asarray(values)
-    v = v - v.mean()
     n = v.shape[0]
     n_revs = n / samples_per_rev
-    spec = sfft.fft(v * np.hanning(n))
+    v = np.ascontiguousarray(v, dtype=np.complex128 if np.iscomplexobj(v) else np.float64)
+    w = np.empty(n, dtype=v.dtype)
+    kernels.centred_windowed(v, v.mean(), _symmetric_hann(n), w)
+    spec = sfft.fft(w, overwrite_x=True)
     j = min(int(math.ceil(max_order * n_revs)) + 4, (n - 1) // 2)
     m = sfft.next_fast_len(2 * j + 1)
     cut = np.zeros(m, dtype=complex)
     cut[:j + 1] = spec[:j + 1]
     cut[m - j:] = spec[n - j:]
-    short = sfft.ifft(cut)
+    short = sfft.ifft(cut, overwrite_x=True)
     nfft = sfft.next_fast_len(m * pad)
-    p = np.abs(sfft.fft(short, nfft)) ** 2
-    f = sfft.fftfreq(nfft, d=n_revs / m)
-    order = np.argsort(f)
-    return f[order], p[order]
+    p = np.empty(nfft)
+    kernels.shifted_power(sfft.fft(short, nfft, overwrite_x=True), p)
+    # the bins in ascending order of frequency, as fftshift(fftfreq(nfft, n_revs/m))
+    return (np.arange(nfft) - nfft // 2) * (1.0 / (nfft * (n_revs / m))), p
+
+
+@functools.lru_cache(maxsize=8)
+def _symmetric_hann(n: int) -> np.ndarray:
+    """np.hanning(n), computed once per length (read-only)."""
+    w = np.hanning(n)
+    w.flags.writeable = False
+    return w
+
+
+@functools.lru_cache(maxsize=8)
+def _periodic_hann(n: int) -> tuple[np.ndarray, float]:
+    """The Welch window (scipy's periodic Hann of n points) and its sum of squares."""
+    w = sps.get_window("hann", n)
+    w.flags.writeable = False
+    return w, float(np.sum(w * w))
 
 
 def _power_at(f: np.ndarray, p: np.ndarray, orders: np.ndarray) -> np.ndarray:
@@ -481,23 +576,55 @@ class OrderSpectrum:
 
     def band_energy(self, order: float, halfwidth: float) -> float:
         """∫ PSD over |o − order| ≤ halfwidth (signal unit², e.g. m²)."""
-        sel = np.abs(self.orders - order) <= halfwidth + 1e-12
-        return float(self.psd[sel].sum() * self.resolution)
+        # the orders ascend: the test runs on the few bins a bisection leaves (with a bin of
+        # margin each side, so the bins selected are the test's own)
+        o = self.orders
+        lo = max(int(np.searchsorted(o, order - halfwidth - 1e-12)) - 1, 0)
+        hi = int(np.searchsorted(o, order + halfwidth + 1e-12, side="right")) + 1
+        sel = np.abs(o[lo:hi] - order) <= halfwidth + 1e-12
+        return float(self.psd[lo:hi][sel].sum() * self.resolution)
 
 
 def order_psd(values: np.ndarray, samples_per_rev: int, segment_revs: float = 16,
               overlap: float = 0.5) -> OrderSpectrum:
     """Welch PSD (Hann window) of an order-domain signal against order, two-sided (complex
     signals keep positive and negative orders apart). Segments of ``segment_revs`` revolutions
-    (shortened to the record when it is shorter)."""
+    (shortened to the record when it is shorter).
+
+    The same estimate as ``scipy.signal.welch`` (periodic Hann window, each segment's mean
+    removed, density scaling, mean over segments; ``tests/analysis/test_order.py`` checks the
+    equality), computed directly on a strided view of the segments."""
     v = np.asarray(values)
-    nper = int(min(v.shape[0], round(segment_revs * samples_per_rev)))
+    n = v.shape[0]
+    nper = int(min(n, round(segment_revs * samples_per_rev)))
     if nper < 8:
-        raise SignalError(f"order PSD: signal too short ({v.shape[0]} samples)")
+        raise SignalError(f"order PSD: signal too short ({n} samples)")
     nover = int(nper * overlap)
-    f, p = sps.welch(v, fs=samples_per_rev, window="hann", nperseg=nper, noverlap=nover,
-                     detrend="constant", return_onesided=False, scaling="density", axis=0)
-    k = np.argsort(f)
-    n_seg = 1 + (v.shape[0] - nper) // (nper - nover) if nper < v.shape[0] else 1
-    return OrderSpectrum(orders=f[k], psd=p[k], segment_revs=nper / samples_per_rev,
-                         n_segments=int(n_seg))
+    step = nper - nover
+    n_seg = (n - nover) // step
+    win, win_ss = _periodic_hann(nper)
+    scale = 1.0 / (samples_per_rev * win_ss)
+    real = not np.iscomplexobj(v)
+    if v.ndim == 1:
+        v = np.ascontiguousarray(v, dtype=np.float64 if real else np.complex128)
+        seg = np.empty((n_seg, nper), dtype=v.dtype)
+        kernels.welch_segments(v, nper, step, n_seg, win, seg)
+    else:
+        # (segment, ..., sample) without a copy; the copy is the mean-removed segments
+        segs = sliding_window_view(v, nper, axis=0)[::step][:n_seg]
+        seg = segs - segs.mean(axis=-1, keepdims=True)
+        seg *= win
+    spec = (sfft.rfft if real else sfft.fft)(seg, axis=-1, overwrite_x=True)
+    if v.ndim == 1:
+        power = np.empty(spec.shape[-1])
+        kernels.mean_power(spec, scale, power)
+    else:
+        power = np.moveaxis((spec.real * spec.real + spec.imag * spec.imag).mean(axis=0),
+                            -1, 0) * scale
+    if real:
+        # a real signal's power is even in order: the negative bins mirror the positive ones
+        power = np.concatenate([power, power[nper - power.shape[0]:0:-1]], axis=0)
+    psd = power
+    f = sfft.fftfreq(nper, d=1.0 / samples_per_rev)
+    return OrderSpectrum(orders=sfft.fftshift(f), psd=sfft.fftshift(psd, axes=0),
+                         segment_revs=nper / samples_per_rev, n_segments=int(n_seg))
