@@ -174,3 +174,46 @@ def step_check(t: np.ndarray) -> tuple[int, float]:
         if e > worst:
             worst = e
     return -1, worst
+
+
+@numba.njit(cache=True, nogil=True)
+def scaled_mean(v: np.ndarray, scale: float) -> float:
+    """Mean of v·scale (v: ADC codes or displacements)."""
+    acc = 0.0
+    for i in range(v.size):
+        acc += v[i] * scale
+    return acc / v.size
+
+
+@numba.njit(cache=True, nogil=True)
+def mix_in(v: np.ndarray, scale: float, mean: float, cx: float, cy: float, x: np.ndarray,
+           y: np.ndarray, first: bool) -> None:
+    """x (=|+=) cx·d, y (=|+=) cy·d with d = v·scale − mean: one probe's share of the
+    least-squares orbit (``first``: the first probe sets x and y)."""
+    for i in range(v.size):
+        d = v[i] * scale - mean
+        if first:
+            x[i] = cx * d
+            y[i] = cy * d
+        else:
+            x[i] += cx * d
+            y[i] += cy * d
+
+
+@numba.njit(cache=True, nogil=True)
+def join_halves(e: np.ndarray, o: np.ndarray, n: int, lo: int, hi: int, out: np.ndarray) -> None:
+    """Bins 0..lo−1 and −hi..−1 of the n-point DFT (n even) from the DFTs ``e`` and ``o`` of
+    its even and odd samples (the last radix-2 step, for those bins only): X[k] = E[k] + wᵏ·O[k]
+    and X[−m] = E[n/2 − m] + conj(wᵐ)·O[n/2 − m], w = exp(−2πi/n). The twiddles are rotated
+    forward from an exact value every 32 bins (rounding stays at the 1e-15 level)."""
+    top = max(lo, hi + 1)
+    h = n // 2
+    step = complex(math.cos(-2.0 * math.pi / n), math.sin(-2.0 * math.pi / n))
+    for k0 in range(0, top, 32):
+        w = complex(math.cos(-2.0 * math.pi * k0 / n), math.sin(-2.0 * math.pi * k0 / n))
+        for k in range(k0, min(k0 + 32, top)):
+            if k < lo:
+                out[k] = e[k] + w * o[k]
+            if 1 <= k <= hi:
+                out[lo + hi - k] = e[h - k] + w.conjugate() * o[h - k]
+            w = w * step

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import median_filter
 
+from analysis import kernels
 from analysis.errors import LayoutError, SignalError
 from analysis.order import OrderSpectrum
 
@@ -53,34 +54,40 @@ def probe_orbit(times: Sequence[np.ndarray], codes: Sequence[np.ndarray],
     if al.size < 2:
         raise LayoutError(f"a probe orbit needs 2 probes on different axes, got {al.size}; add "
                           "[[probe]] entries to the rig")
-    a = np.column_stack([np.cos(al), np.sin(al)])
-    if np.linalg.matrix_rank(a, tol=1e-6) < 2:
+    a_mat = np.column_stack([np.cos(al), np.sin(al)])
+    if np.linalg.matrix_rank(a_mat, tol=1e-6) < 2:
         raise LayoutError(f"probes {', '.join(names)} share one axis "
                           f"({', '.join(f'{math.degrees(x):.1f}' for x in al)} deg): they cannot "
                           "give an orbit; fix their angle_deg in the rig file")
     if not (len(times) == len(codes) == al.size == len(metres_per_code) == len(names)):
         raise SignalError("probe times, codes, angles and scales must match in number")
-    t0 = np.asarray(times[0], dtype=float)
+    t0 = np.ascontiguousarray(times[0], dtype=float)
     if t0.size < 4:
         raise SignalError(f"probe '{names[0]}': only {t0.size} samples; record longer")
     lo = max(float(np.asarray(t)[0]) for t in times)
     hi = min(float(np.asarray(t)[-1]) for t in times)
-    sel = (t0 >= lo) & (t0 <= hi)
-    tc = t0[sel]
-    d = np.empty((al.size, tc.size))
+    # the first probe's instants inside the span every probe covers: one run of them
+    a, b = int(np.searchsorted(t0, lo, side="left")), int(np.searchsorted(t0, hi, side="right"))
+    tc = t0[a:b]
+    mix = np.linalg.pinv(a_mat)
+    x = np.empty(tc.size)
+    y = np.empty(tc.size)
     for j, (t, c, s, n) in enumerate(zip(times, codes, metres_per_code, names)):
-        t = np.asarray(t, dtype=float)
+        t = np.ascontiguousarray(t, dtype=float)
         if t.shape != np.shape(c):
             raise SignalError(f"probe '{n}': {t.size} times but {np.size(c)} codes")
-        if not np.all(np.diff(t) > 0):
+        if t.size > 1 and kernels.step_check(t)[0] >= 0:
             raise SignalError(f"probe '{n}': sample times are not strictly increasing")
-        m = codes_to_metres(c, s)
+        c = np.asarray(c)
         # the core samples every analog channel on the same ticks: no interpolation then
-        same = j == 0 or (t.size == t0.size and np.array_equal(t, t0))
-        d[j] = m[sel] if same else np.interp(tc, t, m)
-    d -= d.mean(axis=1, keepdims=True)
-    xy = np.einsum("ij,jn->in", np.linalg.pinv(a), d)
-    return ProbeOrbit(t=tc, x=xy[0], y=xy[1], probes=names, probe_angles_rad=al)
+        if j == 0 or (t.size == t0.size and np.array_equal(t, t0)):
+            v, scale = np.ascontiguousarray(c[a:b]), float(s)
+        else:
+            v, scale = np.interp(tc, t, codes_to_metres(c, s)), 1.0
+        # each probe's constant (its gap at rest) is removed
+        kernels.mix_in(v, scale, kernels.scaled_mean(v, scale), float(mix[0, j]),
+                       float(mix[1, j]), x, y, j == 0)
+    return ProbeOrbit(t=tc, x=x, y=y, probes=names, probe_angles_rad=al)
 
 
 #: a probe band is a resonance when the probes' PSD exceeds what they would show without one

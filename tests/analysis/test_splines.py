@@ -182,3 +182,37 @@ def test_pca_ellipse_equals_the_numpy_formulation():
     # strided views (the parts of a complex orbit) give the same
     zc = x + 1j * y
     assert pca_ellipse(zc.real, zc.imag).lambda_max == pytest.approx(w[1], rel=1e-12)
+
+
+def test_long_anti_alias_joins_the_half_transforms_to_the_full_one():
+    from analysis.order import SPLIT_FFT_MIN
+    n = SPLIT_FFT_MIN + 2
+    fs = 50e3
+    t = np.arange(n) / fs
+    x = np.cumsum(RNG.standard_normal(n)) * 1e-9
+    y = np.cumsum(RNG.standard_normal(n)) * 1e-9
+    cut = 3000.0
+    tt, got = anti_alias_xy(t, x, y, cut)
+    ref = _fft_filter_reference(x + 1j * y, fs,
+                                lambda f: 1.0 - _taper((np.abs(f) - 0.9 * cut) / (0.1 * cut)),
+                                tt.size)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_probe_orbit_equals_the_least_squares_formulation():
+    from analysis.probes import probe_orbit
+    n = 5000
+    t = np.arange(n) / 50e3
+    al = np.radians([0.0, 90.0, 200.0])
+    codes = [RNG.integers(-3000, 3000, n).astype(np.int16) for _ in al]
+    scale = [7.6e-8, 7.7e-8, 7.5e-8]
+    t2 = t + 0.3e-5                                  # a probe sampled at other instants
+    po = probe_orbit([t, t, t2], codes, al, scale, ["a", "b", "c"])
+    sel = (t >= t2[0]) & (t <= t2[-1])
+    d = np.vstack([codes[0][sel] * scale[0], codes[1][sel] * scale[1],
+                   np.interp(t[sel], t2, codes[2] * scale[2])])
+    d -= d.mean(axis=1, keepdims=True)
+    ref = np.linalg.pinv(np.column_stack([np.cos(al), np.sin(al)])) @ d
+    np.testing.assert_array_equal(po.t, t[sel])
+    np.testing.assert_allclose(po.x, ref[0], rtol=0, atol=1e-18)
+    np.testing.assert_allclose(po.y, ref[1], rtol=0, atol=1e-18)
