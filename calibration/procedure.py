@@ -17,7 +17,8 @@ from calibration.angle import (SensorAngles, binned_pattern, edge_times, residua
 from calibration.errors import EstimationError, TableMismatchError
 from calibration.sequence import CleanEdges, EdgeCount, clean_edges, count_edges
 from calibration.signature import (KNOTS_PER_REV, PeriodCheck, SensorEdges, SignatureEstimate,  # noqa: F401
-                                   check_options, estimate, remove_low_orders, revolution_period)
+                                   check_options, estimate, fft_friendly_length,
+                                   remove_low_orders, revolution_period)
 from calibration.table import CalibrationTable, SensorTable, check_rig
 
 ORIGIN_TEXT = ("table edge 0 of each sensor is the edge at which it sits over the maximum of "
@@ -62,7 +63,9 @@ def prepare_sensor(name: str, edges: EdgeArrays, start_tick: int, clock_hz: floa
                               f"{lr.stop - lr.start} edges, fewer than two revolutions ({2 * N})")
     resid = residual_pattern(t[lr], ec.count[lr], N, knots_per_rev)
     if check_period:
-        pc = revolution_period(resid, N, pole_pairs)
+        # on the longest stretch of the run with an FFT-friendly length (≤ 1 % shorter): the
+        # check's transforms of an arbitrary length cost 5-10x more
+        pc = revolution_period(resid[:fft_friendly_length(resid.size)], N, pole_pairs)
         if not pc.ok:
             raise EstimationError(_period_message(name, pc))
     count, shifts = ec.count, [0] * len(runs)

@@ -46,12 +46,14 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.fft
 
 from calibration.errors import EstimationError
+from calibration.orders import golden_peak, ring_estimators
 from calibration.speed import SmoothFit, SmoothFitter
 
 TWO_PI = 2.0 * math.pi
@@ -142,10 +144,12 @@ def pole_orders(n_orders: int, pole_pairs: int) -> np.ndarray:
 
 
 def remove_low_orders(c: np.ndarray) -> np.ndarray:
-    """``c`` without its mean and its once-per-revolution component (the unobservable part)."""
-    f = np.fft.rfft(c)
-    f[:2] = 0.0
-    return np.fft.irfft(f, c.size)
+    """``c`` without its mean and its once-per-revolution component (the unobservable part);
+    along the last axis (one signature per row)."""
+    c = np.asarray(c, dtype=np.float64)
+    f = _rfft(c)
+    f[..., :2] = 0.0
+    return _irfft(f, c.shape[-1])
 
 
 @dataclass
@@ -202,7 +206,12 @@ def _rev_rows(count: np.ndarray, N: int, shift: int = 0) -> tuple[np.ndarray, np
     all N edges (then they are consecutive in the arrays)."""
     ic = count + shift
     rev = np.floor_divide(ic, N)
-    ids, first, cnt = np.unique(rev, return_index=True, return_counts=True)
+    if rev.size and bool(np.all(rev[1:] >= rev[:-1])):
+        # counts in order (the usual case): the revolutions are runs of equal ids
+        first = np.flatnonzero(np.concatenate(([True], rev[1:] != rev[:-1])))
+        ids, cnt = rev[first], np.diff(np.append(first, rev.size))
+    else:
+        ids, first, cnt = np.unique(rev, return_index=True, return_counts=True)
     ok = cnt == N
     # complete and starting at position 0 of the revolution
     ok &= np.mod(ic[first], N) == 0
@@ -310,44 +319,32 @@ def _weighted_se(per_rev: np.ndarray, mean: np.ndarray, w: np.ndarray) -> np.nda
     return np.sqrt(var * m / max(m - 1, 1))
 
 
-def _combine_single(tracks: Sequence[_Track], revs: _Revs) -> list[tuple[np.ndarray, np.ndarray]]:
-    out = []
+#: what a combination step returns: each track's correction (count space, rad per edge) and
+#: a function that gives their uncertainties (only the last backfit iteration's are needed)
+_Combined = tuple[list[np.ndarray], Callable[[], list[np.ndarray]]]
+
+
+def _combine_single(tracks: Sequence[_Track], revs: _Revs) -> _Combined:
+    cs, pending = [], []
     for tr, rows, w in zip(tracks, revs.rows, revs.weights):
         N = tr.src.edges_per_rev
-        R = _matrix(tr.resid, rows, N)
-        f = np.fft.rfft(R, axis=1)
+        f = _rfft(_matrix(tr.resid, rows, N))
         f[:, :2] = 0.0
-        R = np.fft.irfft(f, N, axis=1)
-        c = _weighted_mean(R, w)
-        out.append((c, _weighted_se(R, c, w)))
-    return out
+        c = _irfft(np.tensordot(w, f, axes=(0, 0)) / w.sum(), N)
+        cs.append(c)
+        pending.append((f, c, w, N))
+    return cs, lambda: [_weighted_se(_irfft(f, N), c, w) for f, c, w, N in pending]
 
 
 def ring_shift(za: np.ndarray, zb: np.ndarray, use: np.ndarray, N: int) -> float:
     """Shift δ (edges, real, 0 ≤ δ < N) with zb(n) ≈ za(n)·exp(2πi n δ/N) on the orders
     ``use``: the peak of the band-limited cross-correlation, refined to a fraction of an edge."""
     x = np.where(use, zb * np.conj(za), 0.0)
-    xc = np.fft.irfft(np.conj(x), N)        # xc[d] = Re Σ x(n) e^{-2πi n d/N} (up to scale)
+    xc = _irfft(np.conj(x), N)             # xc[d] = Re Σ x(n) e^{-2πi n d/N} (up to scale)
     k0 = int(np.argmax(xc))
-    n = np.arange(x.size)
-
-    def corr(d: float) -> float:
-        return float(np.real(np.sum(x * np.exp(-2j * np.pi * n * d / N))))
-
-    lo, hi = k0 - 1.0, k0 + 1.0
-    g = (math.sqrt(5.0) - 1.0) / 2.0
-    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
-    fa, fb = corr(a), corr(b)
-    for _ in range(48):
-        if fa > fb:
-            hi, b, fb = b, a, fa
-            a = hi - g * (hi - lo)
-            fa = corr(a)
-        else:
-            lo, a, fa = a, b, fb
-            b = lo + g * (hi - lo)
-            fb = corr(b)
-    return float(np.mod(0.5 * (lo + hi), N))
+    # golden-section refinement within ±1 edge of the best lag (48 steps: 2e-10 edges)
+    peak = golden_peak(np.ascontiguousarray(x, dtype=np.complex128), N, k0 - 1.0, k0 + 1.0, 48)
+    return float(np.mod(peak, N))
 
 
 #: Taylor terms of the band-limited evaluation off the grid (|n·δ| ≤ 0.5 → error < 1e-7·|c|)
@@ -366,14 +363,40 @@ def _taylor_multipliers(n_ord: int) -> np.ndarray:
     return out
 
 
+def _rfft(x: np.ndarray) -> np.ndarray:
+    """rfft along the last axis, one thread (many rows per call: one dispatch for all)."""
+    return scipy.fft.rfft(x, axis=-1, workers=1)
+
+
+def _irfft(f: np.ndarray, n: int) -> np.ndarray:
+    """irfft of length n along the last axis, one thread."""
+    return scipy.fft.irfft(f, n, axis=-1, workers=1)
+
+
 def _eval_near_grid(spec: np.ndarray, delta: np.ndarray, N: int) -> np.ndarray:
     """The band-limited function with rfft ``spec`` at the angles 2πi/N + delta[i] (rad), by
-    its Taylor series around each grid point (delta is a small fraction of a grid step)."""
-    derivs = np.fft.irfft(_taylor_multipliers(spec.size) * spec[None, :], N, axis=1)
-    out = derivs[-1]
+    its Taylor series around each grid point (delta is a small fraction of a grid step).
+    Rows: ``spec`` (..., n_ord) and ``delta`` (..., N) with the same leading axes."""
+    derivs = _irfft(_taylor_multipliers(spec.shape[-1]) * spec[..., None, :], N)
+    out = derivs[..., -1, :]
     for m in range(_TAYLOR_TERMS - 2, -1, -1):      # Horner in delta
-        out = derivs[m] + delta * out
+        out = derivs[..., m, :] + delta * out
     return out
+
+
+def _to_uniform_rows(c: np.ndarray, iterations: int) -> np.ndarray:
+    """:func:`to_uniform` of every row of c (R, N); each row iterates until its own step is
+    below 1e-14 rad, as it would alone."""
+    N = c.shape[-1]
+    h = c.copy()
+    act = np.arange(c.shape[0])
+    for _ in range(iterations):
+        step = c[act] - _eval_near_grid(_rfft(h[act]), c[act], N)
+        h[act] += step
+        act = act[np.max(np.abs(step), axis=-1) >= 1e-14]
+        if not act.size:
+            break
+    return h
 
 
 def to_uniform(c: np.ndarray, iterations: int = 12) -> np.ndarray:
@@ -384,46 +407,35 @@ def to_uniform(c: np.ndarray, iterations: int = 12) -> np.ndarray:
     resampled at 2πi/N (band-limited interpolation; fixed-point iteration, which contracts by
     the signature's slope, a few per cent). ``c`` should hold orders ≥ 2 only: an order-1
     term (eccentricity, runout) moves every sensor's positions alike in ring coordinates, so
-    leaving it out here and in :func:`from_uniform` is a common change of variable."""
-    N = c.size
-    h = c.copy()
-    for _ in range(iterations):
-        step = c - _eval_near_grid(np.fft.rfft(h), c, N)
-        h = h + step
-        if np.max(np.abs(step)) < 1e-14:
-            break
-    return h
+    leaving it out here and in :func:`from_uniform` is a common change of variable. A 2-D
+    ``c`` is taken as one signature per row."""
+    c = np.asarray(c, dtype=np.float64)
+    return _to_uniform_rows(np.atleast_2d(c), iterations).reshape(c.shape)
 
 
-def from_uniform(h: np.ndarray, iterations: int = 8) -> np.ndarray:
-    """Inverse of :func:`to_uniform`: the corrections c with c[i] = h(2πi/N + c[i]) (Newton)."""
-    N = h.size
-    spec = np.fft.rfft(h)
-    dspec = 1j * np.arange(spec.size) * spec
+def _from_uniform_rows(h: np.ndarray, iterations: int) -> np.ndarray:
+    """:func:`from_uniform` of every row of h (R, N), each row converging on its own."""
+    N = h.shape[-1]
+    spec = _rfft(h)
+    dspec = 1j * np.arange(spec.shape[-1]) * spec
     c = h.copy()
+    act = np.arange(h.shape[0])
     for _ in range(iterations):
-        f = c - _eval_near_grid(spec, c, N)
-        step = f / (1.0 - _eval_near_grid(dspec, c, N))
-        c = c - step
-        if np.max(np.abs(step)) < 1e-14:
+        ca = c[act]
+        f = ca - _eval_near_grid(spec[act], ca, N)
+        step = f / (1.0 - _eval_near_grid(dspec[act], ca, N))
+        c[act] = ca - step
+        act = act[np.max(np.abs(step), axis=-1) >= 1e-14]
+        if not act.size:
             break
     return c
 
 
-def _gls(phi: np.ndarray, cov: np.ndarray, tau2: np.ndarray) -> np.ndarray:
-    """Per-order linear estimators L(n) (K×K) of the sensors' signatures from their averages.
-
-    Model per order: z = φ·G + s + ℓ with the ring's G free, sensor-specific parts s of
-    variance τ² each and the averages' noise/leakage ℓ of covariance ``cov``. The estimate
-    φĜ + ŝ = L z with V = cov + τ²I, Ĝ = φᴴV⁻¹z / φᴴV⁻¹φ, ŝ = τ²V⁻¹(z − φĜ)."""
-    n, K = phi.shape
-    V = cov + tau2[:, None, None] * np.eye(K)[None]
-    Vi = np.linalg.inv(V)
-    Viphi = np.einsum("nkl,nl->nk", Vi, phi)
-    g = Viphi / np.einsum("nk,nk->n", np.conj(phi), Viphi)[:, None]     # Ĝ = gᴴ z
-    P = np.einsum("nk,nl->nkl", phi, np.conj(g))                        # φ gᴴ
-    A = np.eye(K)[None] - P
-    return P + tau2[:, None, None] * np.einsum("nkl,nlm->nkm", Vi, A)
+def from_uniform(h: np.ndarray, iterations: int = 8) -> np.ndarray:
+    """Inverse of :func:`to_uniform`: the corrections c with c[i] = h(2πi/N + c[i]) (Newton).
+    A 2-D ``h`` is taken as one signature per row."""
+    h = np.asarray(h, dtype=np.float64)
+    return _from_uniform_rows(np.atleast_2d(h), iterations).reshape(h.shape)
 
 
 def _band_pool(x: np.ndarray, use: np.ndarray, band: int) -> np.ndarray:
@@ -438,13 +450,14 @@ def _band_pool(x: np.ndarray, use: np.ndarray, band: int) -> np.ndarray:
 
 
 def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
-                   figures: dict, state: dict) -> list[tuple[np.ndarray, np.ndarray]]:
+                   figures: dict, state: dict) -> _Combined:
     """One joint combination of the sensors' residuals (see the module docstring). ``state``
     carries the ring shifts and the ring's order-1 position term between backfit iterations:
     they are refined in the first two and then kept (they hardly move)."""
     N = tracks[0].src.edges_per_rev
     K = len(tracks)
     w = revs.weights[0]
+    wsum = w.sum()
     n_ord = N // 2 + 1
     orders = np.arange(n_ord)
     pole = pole_orders(n_ord, pole_pairs)
@@ -454,33 +467,37 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
         raise EstimationError("joint method: the ring has no orders besides the pole-pair "
                               "multiples at this edge count; use --method single")
     grid = TWO_PI * np.arange(N) / N
+    shifts = np.asarray(revs.shifts)
+    # common position p = (count + shift) mod N of own edge i, and the inverse map
+    to_common = np.mod(np.arange(N)[None, :] - shifts[:, None], N)    # np.roll(x, +shift)
+    to_own = np.mod(np.arange(N)[None, :] + shifts[:, None], N)       # np.roll(x, -shift)
+    rows_k = np.arange(K)[:, None]
     # per-revolution spectra of the residuals in the common (shaft-angle) frame: (K, M, n_ord)
-    raw = np.empty((K, w.size, n_ord), dtype=np.complex128)
-    means = []
-    for k, (tr, rows) in enumerate(zip(tracks, revs.rows)):
-        R = _matrix(tr.resid, rows, N)
-        raw[k] = np.fft.rfft(R, axis=1)
-        means.append(remove_low_orders(np.roll(_weighted_mean(R, w), -revs.shifts[k])))
-    ramp = [np.exp(-2j * np.pi * orders * revs.frac[k] / N) for k in range(K)]
+    R = np.stack([_matrix(tr.resid, rows, N) for tr, rows in zip(tracks, revs.rows)])
+    raw = _rfft(R)
+    means = np.einsum("m,kmn->kn", w, R) / wsum
+    means = remove_low_orders(means[rows_k, to_own])
+    ramp = np.exp(-2j * np.pi * np.outer(revs.frac, orders) / N)      # (K, n_ord)
+    undo = np.conj(ramp)
 
-    def grid_offsets(amp: list[complex]) -> np.ndarray:
+    def grid_offsets(amp: np.ndarray) -> np.ndarray:
         """Per sensor, rfft of (uniform-grid samples − edge values) in the common frame, for the
-        ring's once-per-revolution term ``amp[k]`` (own frame) in the edge positions."""
-        out = np.empty((K, n_ord), dtype=np.complex128)
-        for k in range(K):
-            once = np.real(amp[k] * np.exp(1j * grid))
-            target = means[k] + once
-            d = to_uniform(target) - target
-            out[k] = np.fft.rfft(np.roll(d, revs.shifts[k])) * ramp[k]
-        return out
+        ring's once-per-revolution term ``amp[..., k]`` (own frame) in the edge positions; a
+        leading axis of ``amp`` gives several at once, (..., K, n_ord)."""
+        once = np.real(amp[..., None] * np.exp(1j * grid))
+        target = means + once
+        flat = target.reshape(-1, N)
+        d = (_to_uniform_rows(flat, 12) - flat).reshape(target.shape)
+        return _rfft(d[..., rows_k, to_common]) * ramp
 
-    Z0 = raw * np.stack(ramp)[:, None, :]
-    zbar0 = np.tensordot(Z0, w, axes=(1, 0)) / w.sum()
+    Z0 = raw * ramp[:, None, :]
+    zbar0 = np.einsum("m,kmn->kn", w, Z0) / wsum
     # covariance of the per-revolution scatter (noise and non-synchronous motion), pooled; the
     # grid offsets below are the same for every revolution, so they do not change it
     D = Z0 - zbar0[:, None, :]
-    C = np.einsum("m,kmn,lmn->nkl", w, D, np.conj(D)) / w.sum()
-    m_eff = w.sum() ** 2 / np.sum(w ** 2)
+    Dn = np.ascontiguousarray(D.transpose(2, 0, 1))                    # (n_ord, K, M)
+    C = ((Dn * w) @ np.conj(Dn).transpose(0, 2, 1)) / wsum
+    m_eff = wsum ** 2 / np.sum(w ** 2)
     cov = _band_pool(C, ring, COV_BAND) / m_eff
     scale = np.real(np.trace(cov, axis1=1, axis2=2)) / K
     cov = cov + (COV_RIDGE * np.maximum(scale, 1e-300))[:, None, None] * np.eye(K)
@@ -502,14 +519,25 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
         cov_r = cov_r + big[:, None, None] * np.outer(u, np.conj(u))[None]
         figures["nuisance_direction"] = np.abs(u).tolist()
     Vi0 = np.linalg.inv(cov_r)
+
+    def metric(phi_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """V⁻¹φ and the GLS metric that ignores the common ring, V⁻¹ − V⁻¹φφᴴV⁻¹/φᴴV⁻¹φ."""
+        Viphi = (Vi0 @ phi_r[:, :, None])[:, :, 0]
+        den = np.real(np.sum(np.conj(phi_r) * Viphi, axis=1))
+        return Viphi, Vi0 - (Viphi[:, :, None] * np.conj(Viphi)[:, None, :]) / den[:, None, None]
+
+    def quad(a: np.ndarray, M: np.ndarray, b: np.ndarray) -> float:
+        """Re Σ_n a(n)ᴴ M(n) b(n)."""
+        return float(np.real(np.sum(np.conj(a) * (M @ b[:, :, None])[:, :, 0])))
+
     # Ring shifts δ_k (against the first sensor) and the ring's once-per-revolution term a1 in
     # the edge positions, alternately: δ from the averages on the uniform grid, a1 as the least
     # misfit of the common-ring model (linear in its two real parameters, Gauss–Newton).
     a1 = state.get("a1", 0.0 + 0.0j)
     eps = 1e-5
     delta = state.get("delta", np.zeros(K))
-    offsets = grid_offsets(list(a1 * np.exp(2j * np.pi * (
-        delta + np.asarray(revs.shifts) + revs.frac) / N))) if "a1" in state else np.zeros_like(zbar0)
+    offsets = grid_offsets(a1 * np.exp(2j * np.pi * (delta + shifts + revs.frac) / N)) \
+        if "a1" in state else np.zeros_like(zbar0)
     refine = 0 if state.get("passes", 0) >= 2 else (3 if "a1" not in state else 1)
     state["passes"] = state.get("passes", 0) + 1
     for _ in range(refine):
@@ -517,65 +545,52 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
         for k in range(1, K):
             delta[k] = ring_shift(zbar[0], zbar[k], ring, N)
         phi = np.exp(2j * np.pi * np.outer(delta, orders) / N)      # (K, n_ord)
-        own1 = np.exp(2j * np.pi * (delta + np.asarray(revs.shifts) + revs.frac) / N)
-        phi_r = phi[:, idx].T
-        Viphi = np.einsum("nkl,nl->nk", Vi0, phi_r)
-        Mproj = Vi0 - np.einsum("nk,nl->nkl", Viphi, np.conj(Viphi)) / np.real(
-            np.einsum("nk,nk->n", np.conj(phi_r), Viphi))[:, None, None]
-        base = grid_offsets(list(a1 * own1))
-        cols = [((grid_offsets(list((a1 + d) * own1)) - base) / eps)[:, idx].T
-                for d in (eps, 1j * eps)]
+        own1 = np.exp(2j * np.pi * (delta + shifts + revs.frac) / N)
+        _, Mproj = metric(phi[:, idx].T)
+        # the model at a1 and at a1 + ε, a1 + iε in one batch (finite-difference Jacobian)
+        go = grid_offsets(np.stack([a1 * own1, (a1 + eps) * own1, (a1 + 1j * eps) * own1]))
+        base = go[0]
+        cols = [((go[j] - base) / eps)[:, idx].T for j in (1, 2)]
         r0 = (zbar0 + base)[:, idx].T
-        Araw = np.array([[np.real(np.einsum("nk,nkl,nl->", np.conj(ci), Mproj, cj))
-                          for cj in cols] for ci in cols])
-        brhs = -np.array([np.real(np.einsum("nk,nkl,nl->", np.conj(ci), Mproj, r0))
-                          for ci in cols])
+        Araw = np.array([[quad(ci, Mproj, cj) for cj in cols] for ci in cols])
+        brhs = -np.array([quad(ci, Mproj, r0) for ci in cols])
         try:
             step = np.linalg.solve(Araw, brhs)
         except np.linalg.LinAlgError:
             break
         a1 = a1 + step[0] + 1j * step[1]
-        offsets = grid_offsets(list(a1 * own1))
+        offsets = grid_offsets(a1 * own1)
     state["a1"], state["delta"] = a1, delta.copy()
     phi = np.exp(2j * np.pi * np.outer(delta, orders) / N)
-    own1 = np.exp(2j * np.pi * (delta + np.asarray(revs.shifts) + revs.frac) / N)
-    phi_r = phi[:, idx].T
-    Viphi = np.einsum("nkl,nl->nk", Vi0, phi_r)
-    Mproj = Vi0 - np.einsum("nk,nl->nkl", Viphi, np.conj(Viphi)) / np.real(
-        np.einsum("nk,nk->n", np.conj(phi_r), Viphi))[:, None, None]
+    own1 = np.exp(2j * np.pi * (delta + shifts + revs.frac) / N)
+    phi_r = np.ascontiguousarray(phi[:, idx].T)
+    Viphi, Mproj = metric(phi_r)
     figures["ring_order1_rad"] = float(abs(a1))
-    Z = Z0 + offsets[:, None, :]
     zbar = zbar0 + offsets
     if u is not None:
         # how much of the nuisance direction really is in the averages: the part of them along
         # u that the ring (fitted without that direction) does not explain, pooled over orders
-        g_inf = Viphi / np.einsum("nk,nk->n", np.conj(phi_r), Viphi)[:, None]
-        r = zbar[:, idx].T - phi_r * np.einsum("nk,nk->n", np.conj(g_inf), zbar[:, idx].T)[:, None]
-        ru = np.abs(r @ np.conj(u)) ** 2 - np.real(np.einsum("k,nkl,l->n", np.conj(u), cov_scatter, u))
+        g_inf = Viphi / np.sum(np.conj(phi_r) * Viphi, axis=1)[:, None]
+        zr0 = zbar[:, idx].T
+        r = zr0 - phi_r * np.sum(np.conj(g_inf) * zr0, axis=1)[:, None]
+        ru = np.abs(r @ np.conj(u)) ** 2 - np.real(
+            np.sum(np.conj(u)[None, :] * (cov_scatter @ u), axis=1))
         full = np.zeros(n_ord)
         full[idx] = np.maximum(ru, 0.0)
         sig_u = _band_pool(full, ring, NUISANCE_BAND)[idx]
         cov_r = cov_scatter + sig_u[:, None, None] * np.outer(u, np.conj(u))[None]
         figures["nuisance_rms_rad"] = float(np.sqrt(2.0 * np.sum(sig_u)) / N)
-    eye = np.eye(K)[None]
+    cov_r = np.ascontiguousarray(cov_r)
 
     def solve(zr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Estimator L per ring order and the sensor-specific variance τ² (per order band) for
-        the averages ``zr`` (n, K): τ² from what the common-ring model leaves beyond noise."""
-        tau2 = np.zeros(idx.size)
-        for _ in range(3):
-            Vi = np.linalg.inv(cov_r + tau2[:, None, None] * eye)
-            Vp = np.einsum("nkl,nl->nk", Vi, phi_r)
-            g = Vp / np.einsum("nk,nk->n", np.conj(phi_r), Vp)[:, None]
-            A = eye - np.einsum("nk,nl->nkl", phi_r, np.conj(g))     # z ↦ z − φĜ
-            r = np.einsum("nkl,nl->nk", A, zr)
-            got = np.sum(np.abs(r) ** 2, axis=1)
-            noise = np.real(np.einsum("nkl,nlm,nkm->n", A, cov_r, np.conj(A)))
-            shp = np.real(np.einsum("nkl,nkl->n", A, np.conj(A)))
-            full = np.zeros(n_ord)
-            full[idx] = np.maximum(got - noise, 0.0) / np.maximum(shp, 1e-12)
-            tau2 = _band_pool(full, ring, COV_BAND)[idx]
-        return _gls(phi_r, cov_r, tau2), tau2
+        the averages ``zr`` (n, K): τ² from what the common-ring model leaves beyond noise
+        (:func:`calibration.orders.ring_estimators`)."""
+        return ring_estimators(cov_r, phi_r, np.ascontiguousarray(zr), idx, ring, COV_BAND)
+
+    def apply(L: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """L(n) z(n) per order, z (n, K)."""
+        return (L @ z[:, :, None])[:, :, 0]
 
     # The interpolation error of a sensor sees the field angle, which the ring distorts: a part
     # ε_k(α + σ(α)) − ε_k(α) then lies at ring orders and differs between sensors. It is
@@ -584,36 +599,34 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
     # (1 when the interpolator works on the field angle, 0 when it does not).
     zr = zbar[:, idx].T
     cross = np.zeros((K, idx.size), dtype=np.complex128)
-    x_raw = np.zeros_like(cross)
     beta = 0.0
     for _ in range(3):
         L, tau2 = solve(zr - cross.T)
-        model = np.einsum("nkl,nl->nk", L, zr - cross.T) + cross.T
-        for k in range(K):
-            spec = zbar[k].copy()
-            spec[:2] = 0.0
-            spec[idx] = model[:, k]
-            h_own = np.roll(np.fft.irfft(spec * np.conj(ramp[k]), N), -revs.shifts[k])
-            f = np.fft.rfft(h_own)
-            pole_part = np.where(pole, f, 0.0)
-            pole_part[:2] = 0.0
-            ring_part = np.fft.irfft(np.where(pole, 0.0, f), N)
-            x = _eval_near_grid(pole_part, -ring_part, N) - np.fft.irfft(pole_part, N)
-            x_raw[k] = (np.fft.rfft(np.roll(x, revs.shifts[k])) * ramp[k])[idx]
+        model = apply(L, zr - cross.T) + cross.T
+        spec = zbar.copy()
+        spec[:, :2] = 0.0
+        spec[:, idx] = model.T
+        h_own = _irfft(spec * undo, N)[rows_k, to_own]
+        f = _rfft(h_own)
+        pole_part = np.where(pole, f, 0.0)
+        pole_part[:, :2] = 0.0
+        ring_part = _irfft(np.where(pole, 0.0, f), N)
+        x = _eval_near_grid(pole_part, -ring_part, N) - _irfft(pole_part, N)
+        x_raw = (_rfft(x[rows_k, to_common]) * ramp)[:, idx]
         # β: least misfit of the common-ring model for z − β·x (GLS metric of the scatter)
         xr = x_raw.T
-        num = np.real(np.einsum("nk,nkl,nl->", np.conj(xr), Mproj, zr))
-        den = np.real(np.einsum("nk,nkl,nl->", np.conj(xr), Mproj, xr))
+        num = quad(xr, Mproj, zr)
+        den = quad(xr, Mproj, xr)
         beta = float(np.clip(num / den, -2.0, 2.0)) if den > 0 else 0.0
         cross = beta * x_raw
     L, tau2 = solve(zr - cross.T)
-    model = np.einsum("nkl,nl->nk", L, zr - cross.T) + cross.T
+    model = apply(L, zr - cross.T) + cross.T
     figures["cross_term_beta"] = beta
     figures["cross_term_rms_rad"] = float(np.sqrt(2.0 * np.sum(np.abs(cross) ** 2) / K) / N)
     figures["ring_shift_edges"] = delta.tolist()
     # what a purely common ring leaves in the averages (relative): model consistency
-    pure = np.einsum("nk,nk->n", np.conj(Viphi), zr - cross.T) / np.real(
-        np.einsum("nk,nk->n", np.conj(phi_r), Viphi))
+    pure = np.sum(np.conj(Viphi) * (zr - cross.T), axis=1) / np.real(
+        np.sum(np.conj(phi_r) * Viphi, axis=1))
     figures["ring_model_misfit"] = float(np.sqrt(
         np.sum(np.abs(zr - cross.T - phi_r * pure[:, None]) ** 2)
         / max(np.sum(np.abs(zr) ** 2), 1e-300)))
@@ -621,27 +634,31 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
     gain = np.real(np.einsum("nkl,nlm,nkm->n", L, cov_r, np.conj(L)))
     figures["joint_variance_ratio"] = float(gain.sum() / max(np.real(
         np.einsum("nkk->n", cov_r)).sum(), 1e-300))
-    # per revolution: the same linear estimator, with the (fixed) cross term
-    est_rev = np.einsum("nkl,lmn->kmn", L, Z[:, :, idx] - cross[:, None, :]) + cross[:, None, :]
-    out = []
-    for k, tr in enumerate(tracks):
-        spec_bar = zbar[k].copy()
-        spec_rev = Z[k].copy()
-        spec_bar[:2] = 0.0
-        spec_rev[:, :2] = 0.0
-        spec_bar[idx] = model[:, k]
-        spec_rev[:, idx] = est_rev[k]
-        undo = np.conj(ramp[k])
-        h_common = np.fft.irfft(spec_bar * undo, N)
-        per_rev = np.fft.irfft(spec_rev * undo[None, :], N, axis=1)
-        u_common = _weighted_se(per_rev, h_common, w)
-        # common position p = (count + shift) mod N -> own edge order; then from the uniform
-        # grid back to the edges (with the ring's order-1 term in the positions)
-        pos = np.mod(np.arange(N) + revs.shifts[k], N)
-        h_own = h_common[pos] + np.real(a1 * own1[k] * np.exp(1j * grid))
-        c_own = remove_low_orders(from_uniform(h_own))
-        out.append((c_own, u_common[pos]))
-    return out
+    spec_bar = zbar.copy()
+    spec_bar[:, :2] = 0.0
+    spec_bar[:, idx] = model.T
+    h_common = _irfft(spec_bar * undo, N)
+    # common position p = (count + shift) mod N -> own edge order; then from the uniform grid
+    # back to the edges (with the ring's order-1 term in the positions)
+    h_own = h_common[rows_k, to_own] + np.real((a1 * own1)[:, None] * np.exp(1j * grid))
+    c_own = remove_low_orders(_from_uniform_rows(h_own, 8))
+
+    def uncertainties() -> list[np.ndarray]:
+        """Per sensor, the standard error of each edge's estimate from the per-revolution
+        scatter (the same linear estimator applied to each revolution; the grid offsets and
+        the fixed cross term are common to all revolutions and drop out)."""
+        dev = D.copy()
+        dev[:, :, :2] = 0.0
+        Dr = np.ascontiguousarray(dev[:, :, idx].transpose(2, 0, 1))     # (n, K, M)
+        dev[:, :, idx] = (L @ Dr).transpose(1, 2, 0)
+        per_rev_dev = _irfft(dev * undo[:, None, :], N)                   # (K, M, N)
+        out = []
+        for k in range(K):
+            se = _weighted_se(per_rev_dev[k], np.zeros(N), w)
+            out.append(se[to_own[k]])
+        return out
+
+    return [c_own[k] for k in range(K)], uncertainties
 
 
 # --- origin, direction, table order ---------------------------------------------------------
@@ -798,13 +815,14 @@ def revolution_period(resid: np.ndarray, expected: int, pole_pairs: int = 0) -> 
     if hi <= lo or hi < expected:
         raise EstimationError(f"{n} edges without a gap are too few to find the revolution "
                               f"period (need {2 * expected})")
-    f = np.fft.rfft(r)
+    f = _rfft(r)
     low = max(PERIOD_LOW_ORDER, pole_pairs / 2.0)
     f[:min(int(math.ceil(low * n / expected)), f.size - 1)] = 0.0
-    r = np.fft.irfft(f, n)
-    m = 1 << int(math.ceil(math.log2(2 * n)))
-    f = np.fft.rfft(r, m)
-    ac = np.fft.irfft(f * np.conj(f), m)[:n]
+    r = _irfft(f, n)
+    # linear (not circular) autocorrelation: any transform length ≥ 2n − 1
+    m = scipy.fft.next_fast_len(2 * n - 1, real=True)
+    f = scipy.fft.rfft(r, m, workers=1)
+    ac = _irfft(f * np.conj(f), m)[:n]
     e = np.concatenate(([0.0], np.cumsum(r * r)))
     lag = np.arange(n)
     norm = np.sqrt(np.maximum(e[n - lag] * (e[n] - e[lag]), 0.0))   # energies of the overlaps
@@ -821,6 +839,21 @@ def revolution_period(resid: np.ndarray, expected: int, pole_pairs: int = 0) -> 
     pole = expected // pole_pairs if pole_pairs > 0 and expected % pole_pairs == 0 else 0
     return PeriodCheck(expected, period, int(periods[i]), float(rho[i]),
                        float(rho[expected - lo]), pole)
+
+
+def fft_friendly_length(n: int) -> int:
+    """The largest length ≤ n whose prime factors are 2, 3, 5, 7 and 11: an FFT of it is
+    several times faster than one of a length with a large prime factor (the longest run of a
+    recording has any length). Measured: at most 1.6 % shorter for 10⁴ ≤ n < 10⁵ (0.2 % on
+    average), 2.0 % for 10³ ≤ n < 10⁴."""
+    for m in range(n, max(n - n // 50 - 64, 1), -1):
+        k = m
+        for p in (2, 3, 5, 7, 11):
+            while k % p == 0:
+                k //= p
+        if k == 1:
+            return m
+    return n
 
 
 # --- public entry points --------------------------------------------------------------------
@@ -866,9 +899,10 @@ def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: 
     for tr in tracks:
         _spline_pass(tr)
     measured: list[float] | None = None
+    revs_joint = None
     same_n = len({s.edges_per_rev for s in sensors}) == 1
     if len(tracks) >= 2 and same_n:
-        delta, _ = _ring_shifts(tracks, window, pole_pairs)
+        delta, revs_joint = _ring_shifts(tracks, window, pole_pairs)
         found, measured = layout_direction(delta, [s.angle_rad for s in sensors],
                                            sensors[0].edges_per_rev)
         figures["layout_direction"] = found
@@ -878,15 +912,18 @@ def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: 
             figures["direction_conflict"] = True
     if direction is None:
         direction = 1
-    revs = _common_revs(tracks, window, joint=(method == "joint"))
+    # the joint revolutions of the ring-shift step are these (same fits, same window)
+    revs = revs_joint if method == "joint" and revs_joint is not None else \
+        _common_revs(tracks, window, joint=(method == "joint"))
     it = 0
-    results: list[tuple[np.ndarray, np.ndarray]] = []
+    cs: list[np.ndarray] = []
+    uncertainties: Callable[[], list[np.ndarray]] = list
     joint_state: dict = {}
     for it in range(1, max_iter + 1):
-        results = (_combine_joint(tracks, revs, pole_pairs, figures, joint_state)
-                   if method == "joint" else _combine_single(tracks, revs))
+        cs, uncertainties = (_combine_joint(tracks, revs, pole_pairs, figures, joint_state)
+                             if method == "joint" else _combine_single(tracks, revs))
         change = 0.0
-        for tr, (c, _) in zip(tracks, results):
+        for tr, c in zip(tracks, cs):
             if tr.c is not None:
                 change = max(change, float(np.max(np.abs(c - tr.c))))
             else:
@@ -897,7 +934,7 @@ def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: 
         if change < tol_rad:
             break
     out = {}
-    for tr, (c, u) in zip(tracks, results):
+    for tr, c, u in zip(tracks, cs, uncertainties()):
         N = tr.src.edges_per_rev
         raw = tr.resid - float(np.mean(tr.resid))
         # what the model leaves: noise, non-synchronous orbit (runout is in `once`)

@@ -231,14 +231,18 @@ def _gram(t, w, X, t0, h, n_int):
         a22 += w2 * b2
         a23 += w2 * b3
         a33 += w3 * b3
-    ab *= 1.0 / 36.0
+    for d in range(4):
+        for m in range(n_coef):
+            ab[d, m] *= 1.0 / 36.0
     btx = np.zeros((n_coef, q))
     xtx = np.zeros((q, q))
     wx = np.empty(t.size)
     for c in range(q):
         for i in range(t.size):
             wx[i] = w[i] * X[c, i]
-        btx[:, c] = _weighted_basis_sums(t, wx, t0, h, n_int) * (1.0 / 6.0)
+        col = _weighted_basis_sums(t, wx, t0, h, n_int)
+        for m in range(n_coef):
+            btx[m, c] = col[m] * (1.0 / 6.0)
         for a in range(q):
             xtx[a, c] = _dot(wx, X[a])
     return ab, btx, xtx
@@ -251,7 +255,9 @@ def _projections(t, y, w, X, t0, h, n_int, slope, intercept):
     wr = np.empty(t.size)
     for i in range(t.size):
         wr[i] = w[i] * (y[i] - (slope * (t[i] - t0) + intercept))
-    rhs = _weighted_basis_sums(t, wr, t0, h, n_int) * (1.0 / 6.0)
+    rhs = _weighted_basis_sums(t, wr, t0, h, n_int)
+    for m in range(rhs.size):
+        rhs[m] *= 1.0 / 6.0
     xtr = np.zeros(q)
     for c in range(q):
         xtr[c] = _dot(wr, X[c])

@@ -1,0 +1,165 @@
+"""Per-order linear algebra of the joint estimate (:mod:`calibration.signature`), compiled.
+
+At each ring order n the joint method works with K×K complex matrices (K sensors, a handful):
+the covariance of the averages' scatter, its inverse, the projector onto the common ring
+phase vector φ(n). With numpy's batched calls most of the time went into dispatching dozens
+of small array operations per order band; :func:`ring_estimators` loops over the orders once
+per step and does the K×K algebra in scalars (Gauss–Jordan with partial pivoting for the
+inverse: the matrices are Hermitian positive definite, the pivoting keeps it stable when a
+nuisance direction is weighted 10⁶ times the noise). One kernel rather than several keeps the
+first call's compilation short (it is cached on disk afterwards).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: steps of the sensor-specific variance estimate (each pools what the common ring leaves)
+TAU_STEPS = 3
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_weights(cov, tau2, phi, A, Vi, g):
+    """For one order: V = cov + τ²I, Vi = V⁻¹ and g = V⁻¹φ / (φᴴV⁻¹φ) (so Ĝ = gᴴz)."""
+    K = phi.size
+    for k in range(K):
+        for l in range(K):
+            A[k, l] = cov[k, l]
+            Vi[k, l] = 1.0 if k == l else 0.0
+        A[k, k] += tau2
+    for col in range(K):
+        piv = col
+        best = abs(A[col, col])
+        for r in range(col + 1, K):
+            if abs(A[r, col]) > best:
+                best = abs(A[r, col])
+                piv = r
+        if piv != col:
+            for j in range(K):
+                tmp = A[col, j]
+                A[col, j] = A[piv, j]
+                A[piv, j] = tmp
+                tmp = Vi[col, j]
+                Vi[col, j] = Vi[piv, j]
+                Vi[piv, j] = tmp
+        d = 1.0 / A[col, col]
+        for j in range(K):
+            A[col, j] *= d
+            Vi[col, j] *= d
+        for r in range(K):
+            if r != col:
+                f = A[r, col]
+                for j in range(K):
+                    A[r, j] -= f * A[col, j]
+                    Vi[r, j] -= f * Vi[col, j]
+    den = 0j
+    for k in range(K):
+        s = 0j
+        for l in range(K):
+            s += Vi[k, l] * phi[l]
+        g[k] = s
+        den += np.conj(phi[k]) * s
+    for k in range(K):
+        g[k] /= den
+
+
+@numba.njit(cache=True, nogil=True)
+def ring_estimators(cov, phi, z, idx, ring, band):
+    """Linear estimators L(n) (n, K, K) of the sensors' signatures at the ring orders ``idx``
+    from their averages ``z`` (n, K), and the sensor-specific variance τ² (n).
+
+    Model per order: z = φ·G + s + ℓ with the ring's G free, sensor-specific parts s of
+    variance τ² each and the averages' noise ℓ of covariance ``cov`` (n, K, K). τ² starts at 0
+    and is refined :data:`TAU_STEPS` times from what the common-ring fit leaves beyond noise,
+    r = A z with A = I − φgᴴ: (|r|² − Re tr(A cov Aᴴ)) / Σ|A|², pooled over the ring orders
+    (``ring``: mask over all orders) within ±``band``. Then, with V = cov + τ²I,
+    Ĝ = φᴴV⁻¹z / φᴴV⁻¹φ, ŝ = τ²V⁻¹(z − φĜ) and φĜ + ŝ = L z, L = P + τ²V⁻¹(I − P), P = φgᴴ."""
+    n, K = phi.shape
+    n_ord = ring.size
+    A = np.empty((K, K), np.complex128)
+    Vi = np.empty((K, K), np.complex128)
+    g = np.empty(K, np.complex128)
+    P = np.empty((K, K), np.complex128)
+    tau2 = np.zeros(n)
+    full = np.zeros(n_ord)
+    cs = np.zeros(n_ord + 1)
+    cnt = np.zeros(n_ord + 1, np.int64)
+    for i in range(n_ord):
+        cnt[i + 1] = cnt[i] + (1 if ring[i] else 0)
+    for _ in range(TAU_STEPS):
+        for i in range(n):
+            _solve_weights(cov[i], tau2[i], phi[i], A, Vi, g)
+            shp = 0.0
+            for k in range(K):
+                for l in range(K):
+                    P[k, l] = (1.0 if k == l else 0.0) - phi[i, k] * np.conj(g[l])
+                    shp += P[k, l].real ** 2 + P[k, l].imag ** 2
+            got = 0.0
+            noise = 0.0
+            for k in range(K):
+                r = 0j
+                for l in range(K):
+                    r += P[k, l] * z[i, l]
+                got += r.real ** 2 + r.imag ** 2
+                for l in range(K):
+                    s = 0j
+                    for m in range(K):
+                        s += cov[i, l, m] * np.conj(P[k, m])
+                    noise += (P[k, l] * s).real
+            full[idx[i]] = max(got - noise, 0.0) / max(shp, 1e-12)
+        # mean over the ring orders within ±band (running sums, as numpy's cumsum)
+        for j in range(n_ord):
+            cs[j + 1] = cs[j] + (full[j] if ring[j] else 0.0)
+        for i in range(n):
+            lo = max(idx[i] - band, 0)
+            hi = min(idx[i] + band + 1, n_ord)
+            tau2[i] = (cs[hi] - cs[lo]) / max(cnt[hi] - cnt[lo], 1)
+    L = np.empty((n, K, K), np.complex128)
+    for i in range(n):
+        _solve_weights(cov[i], tau2[i], phi[i], A, Vi, g)
+        for k in range(K):
+            for l in range(K):
+                P[k, l] = phi[i, k] * np.conj(g[l])
+        for k in range(K):
+            for m in range(K):
+                s = 0j
+                for l in range(K):
+                    s += Vi[k, l] * ((1.0 if l == m else 0.0) - P[l, m])
+                L[i, k, m] = P[k, m] + tau2[i] * s
+    return L, tau2
+
+
+@numba.njit(cache=True, nogil=True)
+def _lag_correlation(x, N, d):
+    """Re Σ_n x(n)·exp(−2πi n d/N) (powers of one phasor: no exp per order)."""
+    step = complex(math.cos(-2.0 * math.pi * d / N), math.sin(-2.0 * math.pi * d / N))
+    p = 1.0 + 0j
+    s = 0.0
+    for n in range(x.size):
+        s += (x[n] * p).real
+        p *= step
+    return s
+
+
+@numba.njit(cache=True, nogil=True)
+def golden_peak(x, N, lo, hi, iterations):
+    """Golden-section search of the maximum of Re Σ x(n)·exp(−2πi n d/N) over d in [lo, hi]
+    (edges); returns the centre of the last bracket."""
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    a = hi - g * (hi - lo)
+    b = lo + g * (hi - lo)
+    fa = _lag_correlation(x, N, a)
+    fb = _lag_correlation(x, N, b)
+    for _ in range(iterations):
+        if fa > fb:
+            hi, b, fb = b, a, fa
+            a = hi - g * (hi - lo)
+            fa = _lag_correlation(x, N, a)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + g * (hi - lo)
+            fb = _lag_correlation(x, N, b)
+    return 0.5 * (lo + hi)
