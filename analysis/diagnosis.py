@@ -239,7 +239,8 @@ def diagnose(orbit: Orbit, settings: Settings, probes: ProbeOrbit | None = None)
         rev_hz = 1.0 / np.diff(grid.t[::spr])
         speed = (float(rev_hz.min()), float(rev_hz.max()))
         # nothing above the angle grid's Nyquist order may fold back into the orders
-        pt, pz = anti_alias_xy(probes.t, probes.x, probes.y, 0.8 * spr / 2 * speed[0])
+        limited = anti_alias_xy(probes.t, probes.x, probes.y, 0.8 * spr / 2 * speed[0])
+        pt, pz = limited.t, limited.values
         fs = (pt.size - 1) / float(pt[-1] - pt[0])
         first = None
         if settings.probe_notch_hz == "auto":
@@ -253,7 +254,7 @@ def diagnose(orbit: Orbit, settings: Settings, probes: ProbeOrbit | None = None)
         else:
             bands = tuple(tuple(b) for b in settings.probe_notch_hz)
         if bands:
-            pz = notch(pz, fs, bands)
+            pz = limited.notch(fs, bands)
         skip = tuple((lo / speed[1], hi / speed[0]) for lo, hi in bands)
         # without a notch the first pass already is the probes' order-domain residual and PSD
         prob, _ = _source("probes", grid, pt, pz, settings, f0, skip,

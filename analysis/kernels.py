@@ -84,9 +84,12 @@ def shifted_power(s: np.ndarray, out: np.ndarray) -> None:
     """|s|² in ascending order of frequency (the FFT's bins rolled by N//2, as fftshift)."""
     n = s.size
     h = n // 2
-    for q in range(n):
+    for q in range(n - h):
         c = s[q]
-        out[(q + h) % n] = c.real * c.real + c.imag * c.imag
+        out[q + h] = c.real * c.real + c.imag * c.imag
+    for q in range(n - h, n):
+        c = s[q]
+        out[q + h - n] = c.real * c.real + c.imag * c.imag
 
 
 @numba.njit(cache=True, nogil=True)
@@ -217,3 +220,17 @@ def join_halves(e: np.ndarray, o: np.ndarray, n: int, lo: int, hi: int, out: np.
             if 1 <= k <= hi:
                 out[lo + hi - k] = e[h - k] + w.conjugate() * o[h - k]
             w = w * step
+
+
+@numba.njit(cache=True, nogil=True)
+def turning(th: np.ndarray) -> tuple[int, int]:
+    """The sense of a sampled angle (+1 when its steps add up ≥ 0, else −1) and the first
+    step i (th[i] → th[i+1]) that does not go that way (−1 when every step does)."""
+    total = 0.0
+    for i in range(th.size - 1):
+        total += th[i + 1] - th[i]
+    direction = 1 if total >= 0 else -1
+    for i in range(th.size - 1):
+        if not (th[i + 1] - th[i]) * direction > 0:
+            return direction, i
+    return direction, -1

@@ -74,15 +74,14 @@ def angle_grid(t_ref: np.ndarray, theta_ref: np.ndarray, samples_per_rev: int,
     ``span_s``: restrict to this time span (s) (e.g. where a signal exists too); the grid starts
     at ``theta_start`` or a whole number of turns after it (default: at the span's start) and
     holds whole revolutions of ``samples_per_rev`` samples."""
-    t_ref = np.asarray(t_ref, dtype=float)
-    th = np.asarray(theta_ref, dtype=float)
+    t_ref = np.ascontiguousarray(t_ref, dtype=float)
+    th = np.ascontiguousarray(theta_ref, dtype=float)
     if samples_per_rev < 4:
         raise SignalError(f"samples_per_rev must be >= 4, got {samples_per_rev}")
-    d = np.diff(th)
-    direction = 1 if d.sum() >= 0 else -1
-    th = th * direction
-    if not np.all(d * direction > 0):
-        i = int(np.flatnonzero(d * direction <= 0)[0])
+    direction, i = kernels.turning(th)
+    if direction < 0:
+        th = -th
+    if i >= 0:
         raise SignalError(f"{name}: the reference angle is not monotone (it turns back at "
                           f"t = {t_ref[i + 1]:.6f} s); the shaft must keep turning one way")
     lo, hi = float(t_ref[0]), float(t_ref[-1])
@@ -116,7 +115,7 @@ def _invert(t_ref: np.ndarray, th: np.ndarray, targets: np.ndarray) -> np.ndarra
     spline of θ(t) (the spline's own accuracy, a fraction of the cost of building a spline of
     t(θ)); otherwise a cubic spline of t against θ."""
     dt = (t_ref[-1] - t_ref[0]) / (t_ref.size - 1)
-    if t_ref.size < 8 or np.max(np.abs(np.diff(t_ref) - dt)) > 1e-6 * dt:
+    if t_ref.size < 8 or not kernels.step_check(t_ref)[1] <= 1e-6 * dt:
         return CubicSpline(th, t_ref)(targets)
     return UniformSpline(th).invert(t_ref[0], dt, targets, np.interp(targets, th, t_ref), 2)
 
@@ -318,24 +317,72 @@ def notch(values: np.ndarray, fs_hz: float, bands_hz: Sequence[tuple[float, floa
 
     Applied in the time domain, before angular resampling, because a structural resonance sits
     at a fixed frequency whatever the speed (paper §4.7, Fig. 19)."""
+    _check_bands(fs_hz, bands_hz)
+    v = np.asarray(values)
+    if not bands_hz:
+        return v.copy()
+    gain = _notch_gain(bands_hz, fs_hz / v.shape[0])
+    return _fft_filter(v, fs_hz, (lambda f: gain(f)[:, None]) if v.ndim > 1 else gain)
+
+
+def _check_bands(fs_hz: float, bands_hz: Sequence[tuple[float, float]]) -> None:
     nyq = fs_hz / 2
     for lo, hi in bands_hz:
         if not 0 < lo < hi < nyq:
             raise SignalError(f"notch band {lo:g}-{hi:g} Hz must lie inside 0-{nyq:g} Hz "
                               f"(the Nyquist frequency of this {fs_hz:g} Hz signal)")
-    v = np.asarray(values)
-    if not bands_hz:
-        return v.copy()
-    df = fs_hz / v.shape[0]
 
+
+def _notch_gain(bands_hz: Sequence[tuple[float, float]],
+                df: float) -> Callable[[np.ndarray], np.ndarray]:
+    """Gain of :func:`notch` at frequencies f (Hz) for bins ``df`` apart."""
     def gain(f: np.ndarray) -> np.ndarray:
         g = np.ones(f.size)
         f = np.ascontiguousarray(f, dtype=np.float64)
         for lo, hi in bands_hz:
             kernels.notch_gain(f, float(lo), float(hi), max(EDGE_FRACTION * (hi - lo), df), g)
-        return g[:, None] if v.ndim > 1 else g
+        return g
+    return gain
 
-    return _fft_filter(v, fs_hz, gain)
+
+@dataclass
+class BandLimited:
+    """:func:`anti_alias_xy`'s result: instants ``t`` (s) and ``values``, and what they were
+    made of: ``values`` = the inverse DFT of ``spectrum`` plus the line ``first`` + (``last``
+    − ``first``)·j·num/den at sample j (None when the signal was left as it was)."""
+
+    t: np.ndarray
+    values: np.ndarray
+    spectrum: np.ndarray | None = field(default=None, repr=False)
+    line: tuple[complex, complex, int, int] | None = None
+
+    def notch(self, fs_hz: float, bands_hz: Sequence[tuple[float, float]]) -> np.ndarray:
+        """:func:`notch` of ``values`` (rate ``fs_hz``), from the spectrum already at hand.
+
+        The notch transforms ``values`` minus the line through its end samples; that is the
+        spectrum held plus the DFT of the difference of the two lines (a + b·j, in closed
+        form), so one inverse transform of what the bands remove is all it takes:
+        notch(v) = v − IDFT((1 − gain)·DFT(v − line))."""
+        _check_bands(fs_hz, bands_hz)
+        v = self.values
+        if not bands_hz:
+            return v.copy()
+        if self.spectrum is None:
+            return notch(v, fs_hz, bands_hz)
+        k = v.size
+        g = _notch_gain(bands_hz, fs_hz / k)(sfft.fftfreq(k, d=1.0 / fs_hz))
+        idx = np.flatnonzero(g != 1.0)
+        first, last, num, den = self.line
+        a = first - v[0]
+        b = (last - first) * num / den - (v[-1] - v[0]) / (k - 1)
+        # DFT of a + b·j over j = 0..k−1: bin 0 a·k + b·k(k−1)/2, bin q b·k/(ωᵠ − 1), ω = e^(−2πi/k)
+        line = np.empty(idx.size, dtype=np.complex128)
+        dc = idx == 0
+        line[~dc] = b * k / (np.exp(-2j * np.pi * idx[~dc] / k) - 1.0)
+        line[dc] = a * k + b * k * (k - 1) / 2
+        removed = np.zeros(k, dtype=np.complex128)
+        removed[idx] = (1.0 - g[idx]) * (self.spectrum[idx] + line)
+        return v - sfft.ifft(removed, overwrite_x=True)
 
 
 def anti_alias(t: np.ndarray, values: np.ndarray, cutoff_hz: float) -> tuple[np.ndarray,
@@ -354,21 +401,27 @@ def anti_alias(t: np.ndarray, values: np.ndarray, cutoff_hz: float) -> tuple[np.
     return _decimated_times(t, keep, fs), out
 
 
-def anti_alias_xy(t: np.ndarray, x: np.ndarray, y: np.ndarray,
-                  cutoff_hz: float) -> tuple[np.ndarray, np.ndarray]:
+def anti_alias_xy(t: np.ndarray, x: np.ndarray, y: np.ndarray, cutoff_hz: float) -> BandLimited:
     """:func:`anti_alias` of x + iy (x, y real, (N,), e.g. a probe orbit in m), without building
-    x + iy first."""
+    x + iy first; the result keeps its spectrum for a later :meth:`BandLimited.notch`."""
     t = np.asarray(t, dtype=float)
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     keep, fs = _decimation(t, cutoff_hz)
     if keep is None:
-        return t, x + 1j * y
-    flat = np.empty(x.size, dtype=np.complex128)
+        return BandLimited(t, x + 1j * y)
+    n = x.size
+    flat = np.empty(n, dtype=np.complex128)
     kernels.xy_sub_line(x, y, flat)
     first, last = complex(x[0], y[0]), complex(x[-1], y[-1])
-    out = _filter_flat(flat, first, last, fs, _anti_alias_gain(cutoff_hz), keep, real=False)
-    return _decimated_times(t, keep, fs), out
+    half = keep // 2
+    lo, hi = half + 1, half - (keep % 2 == 0)
+    cut = _low_bins(flat, lo, hi)
+    cut *= _anti_alias_gain(cutoff_hz)(
+        np.concatenate([np.arange(lo), np.arange(-hi, 0)]) * (fs / n))
+    cut *= keep / n                     # the DFT of the decimated signal less its line
+    out = _add_line(sfft.ifft(cut), first, last, n, keep * (n - 1))
+    return BandLimited(_decimated_times(t, keep, fs), out, cut, (first, last, n, keep * (n - 1)))
 
 
 def _decimation(t: np.ndarray, cutoff_hz: float) -> tuple[int | None, float]:

@@ -139,10 +139,10 @@ def test_anti_alias_and_notch_equal_the_complex_fft_formulation(n):
         tt, got = anti_alias(t, v, cut)
         ref = _fft_filter_reference(v, fs, ref_gain, keep)
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
-    txy, gxy = anti_alias_xy(t, x, y, cut)
-    np.testing.assert_array_equal(txy, tt)
-    np.testing.assert_allclose(gxy, anti_alias(t, x + 1j * y, cut)[1], rtol=0,
-                               atol=1e-13 * np.abs(gxy).max())
+    limited = anti_alias_xy(t, x, y, cut)
+    np.testing.assert_array_equal(limited.t, tt)
+    np.testing.assert_allclose(limited.values, anti_alias(t, x + 1j * y, cut)[1], rtol=0,
+                               atol=1e-13 * np.abs(limited.values).max())
     bands = [(300.0, 420.0), (900.0, 905.0)]
     df = fs / n
 
@@ -156,6 +156,14 @@ def test_anti_alias_and_notch_equal_the_complex_fft_formulation(n):
     for v in (x, x + 1j * y):
         ref = _fft_filter_reference(v, fs, notch_gain)
         np.testing.assert_allclose(notch(v, fs, bands), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    # the notch of the band-limited signal from its kept spectrum: the same as transforming it
+    fs_dec = (limited.t.size - 1) / (limited.t[-1] - limited.t[0])
+    dec_bands = [(300.0, 420.0), (0.5, 3.0)]
+    ref = notch(limited.values, fs_dec, dec_bands)
+    np.testing.assert_allclose(limited.notch(fs_dec, dec_bands), ref, rtol=0,
+                               atol=1e-12 * np.abs(ref).max())
+    with pytest.raises(Exception, match="must lie inside"):
+        limited.notch(fs_dec, [(300.0, fs_dec)])
 
 
 def test_lowpass_orders_of_real_and_complex_signals_equals_the_fft_mask():
@@ -192,7 +200,8 @@ def test_long_anti_alias_joins_the_half_transforms_to_the_full_one():
     x = np.cumsum(RNG.standard_normal(n)) * 1e-9
     y = np.cumsum(RNG.standard_normal(n)) * 1e-9
     cut = 3000.0
-    tt, got = anti_alias_xy(t, x, y, cut)
+    limited = anti_alias_xy(t, x, y, cut)
+    tt, got = limited.t, limited.values
     ref = _fft_filter_reference(x + 1j * y, fs,
                                 lambda f: 1.0 - _taper((np.abs(f) - 0.9 * cut) / (0.1 * cut)),
                                 tt.size)
