@@ -35,6 +35,19 @@ def xy_sub_line(x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
+def xy_sub_line_halves(x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+    """:func:`xy_sub_line` (n even) with the even samples in out[0], the odd ones in out[1]."""
+    n = x.size
+    x0, y0 = x[0], y[0]
+    dx, dy = x[n - 1] - x[0], y[n - 1] - y[0]
+    for j in range(n // 2):
+        for p in range(2):
+            i = 2 * j + p
+            r = i / (n - 1)
+            out[p, j] = complex(x[i] - (x0 + dx * r), y[i] - (y0 + dy * r))
+
+
+@numba.njit(cache=True, nogil=True)
 def welch_segments(v: np.ndarray, nper: int, step: int, n_seg: int, win: np.ndarray,
                    out: np.ndarray) -> None:
     """out[s] = (segment s of ``v`` minus its mean) × ``win``; segment s starts at s·step."""

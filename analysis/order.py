@@ -206,9 +206,7 @@ def periodic_average(values: np.ndarray, period_samples: float,
     m = samples_per_period or int(math.ceil(period_samples))
     if v.shape[0] < 4:
         raise SignalError(f"periodic average: needs at least 4 samples, got {v.shape[0]}")
-    pos = np.arange(n_per * m) * (period_samples / m)
-    at = UniformSpline(v)(pos)
-    pattern = at.reshape(n_per, m, *v.shape[1:]).mean(axis=0)
+    pattern = UniformSpline(v).period_mean(period_samples / m, n_per, m)
     return PeriodicAverage(pattern=pattern, n_periods=n_per, period_samples=float(period_samples),
                            samples_per_period=m, n_samples=int(v.shape[0]))
 
@@ -263,22 +261,37 @@ def _filter_flat(flat: np.ndarray, first, last, fs_hz: float,
 SPLIT_FFT_MIN = 1 << 17
 
 
-def _low_bins(flat: np.ndarray, lo: int, hi: int) -> np.ndarray:
-    """Bins 0..lo−1 and −hi..−1 of the DFT of ``flat`` (overwritten), in that order.
+def _split_fft(n: int) -> bool:
+    """Whether an n-point transform is done as two halves on two threads (see
+    :func:`_low_bins_xy`)."""
+    return n % 2 == 0 and n >= SPLIT_FFT_MIN and (os.cpu_count() or 1) >= 2
 
-    A long 1-D signal of even length on a machine with two or more CPUs: the DFTs of its even
-    and odd samples run on two threads and only the bins wanted are joined (measured on the
-    bench's 500 000 probe samples, 2 CPUs: 5.8 ms against 10.8 ms for one transform, the same
-    CPU time); otherwise one transform."""
+
+def _low_bins(flat: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """Bins 0..lo−1 and −hi..−1 of the DFT of ``flat`` (overwritten), in that order."""
     n = flat.shape[0]
-    if (flat.ndim == 1 and flat.dtype == np.complex128 and n % 2 == 0 and n >= SPLIT_FFT_MIN
-            and lo <= n // 2 and hi < n // 2 and (os.cpu_count() or 1) >= 2):
-        halves = sfft.fft(flat.reshape(-1, 2).T, axis=-1, workers=2)
+    spec = sfft.fft(flat, axis=0, overwrite_x=True)
+    return np.concatenate([spec[:lo], spec[n - hi:]], axis=0) if hi else spec[:lo].copy()
+
+
+def _low_bins_xy(x: np.ndarray, y: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """:func:`_low_bins` of x + iy less the line through its end samples (x, y real, (N,)).
+
+    A long signal of even length on a machine with two or more CPUs: the DFTs of its even
+    and odd samples run on two threads and only the bins wanted are joined (the last radix-2
+    step for those bins; measured on the bench's 500 000 probe samples, 2 CPUs: 5.8 ms against
+    10.8 ms for one transform, for the same CPU time)."""
+    n = x.size
+    if _split_fft(n) and lo <= n // 2 and hi < n // 2:
+        halves = np.empty((2, n // 2), dtype=np.complex128)
+        kernels.xy_sub_line_halves(x, y, halves)
+        halves = sfft.fft(halves, axis=-1, workers=2, overwrite_x=True)
         cut = np.empty(lo + hi, dtype=np.complex128)
         kernels.join_halves(halves[0], halves[1], n, lo, hi, cut)
         return cut
-    spec = sfft.fft(flat, axis=0, overwrite_x=True)
-    return np.concatenate([spec[:lo], spec[n - hi:]], axis=0) if hi else spec[:lo].copy()
+    flat = np.empty(n, dtype=np.complex128)
+    kernels.xy_sub_line(x, y, flat)
+    return _low_bins(flat, lo, hi)
 
 
 def _without_line(v: np.ndarray) -> np.ndarray:
@@ -411,12 +424,10 @@ def anti_alias_xy(t: np.ndarray, x: np.ndarray, y: np.ndarray, cutoff_hz: float)
     if keep is None:
         return BandLimited(t, x + 1j * y)
     n = x.size
-    flat = np.empty(n, dtype=np.complex128)
-    kernels.xy_sub_line(x, y, flat)
     first, last = complex(x[0], y[0]), complex(x[-1], y[-1])
     half = keep // 2
     lo, hi = half + 1, half - (keep % 2 == 0)
-    cut = _low_bins(flat, lo, hi)
+    cut = _low_bins_xy(x, y, lo, hi)
     cut *= _anti_alias_gain(cutoff_hz)(
         np.concatenate([np.arange(lo), np.arange(-hi, 0)]) * (fs / n))
     cut *= keep / n                     # the DFT of the decimated signal less its line

@@ -86,6 +86,19 @@ def _mirror(j: int, n: int) -> int:
     return period - j if j >= n else j
 
 
+@numba.njit(cache=True, nogil=True, inline="always", fastmath={"contract"})
+def _weights(x: float, b: int) -> tuple[float, float, float, float]:
+    """The cubic B-spline's weights of the four taps b−1..b+2 at x (b = floor(x))."""
+    y = x - b
+    z = 1.0 - y
+    y2 = y * y
+    z2 = z * z
+    w0 = z2 * z * _SIXTH
+    w1 = (y2 * (y - 2.0) * 3.0 + 4.0) * _SIXTH
+    w3 = y2 * y * _SIXTH
+    return w0, w1, 1.0 - w0 - w1 - w3, w3
+
+
 @numba.njit(cache=True, nogil=True, fastmath={"contract"})
 def _evaluate(coef: np.ndarray, pos: np.ndarray, offset: float, out: np.ndarray) -> None:
     """The cubic B-splines with coefficients in the columns of ``coef`` (n, k) at fractional
@@ -94,23 +107,18 @@ def _evaluate(coef: np.ndarray, pos: np.ndarray, offset: float, out: np.ndarray)
     n, k = coef.shape
     for p in range(pos.size):
         x = pos[p] + offset
-        fast = x >= 1.0 and x < n - 2.0          # all four taps inside (False for NaN)
-        if not fast and not math.isfinite(x):
+        if x >= 1.0 and x < n - 2.0:             # all four taps inside (False for NaN)
+            b = int(x)
+            w0, w1, w2, w3 = _weights(x, b)
+            i0, i1, i2, i3 = b - 1, b, b + 1, b + 2
+        elif math.isfinite(x):
+            b = int(math.floor(x))
+            w0, w1, w2, w3 = _weights(x, b)
+            i0, i1, i2, i3 = _mirror(b - 1, n), _mirror(b, n), _mirror(b + 1, n), _mirror(b + 2, n)
+        else:
             for j in range(k):
                 out[p, j] = math.nan
             continue
-        fl = math.floor(x)
-        y = x - fl
-        z = 1.0 - y
-        w0 = z * z * z * _SIXTH
-        w1 = (y * y * (y - 2.0) * 3.0 + 4.0) * _SIXTH
-        w2 = (z * z * (z - 2.0) * 3.0 + 4.0) * _SIXTH
-        w3 = 1.0 - w0 - w1 - w2
-        i = int(fl) - 1
-        if fast:
-            i0, i1, i2, i3 = i, i + 1, i + 2, i + 3
-        else:
-            i0, i1, i2, i3 = _mirror(i, n), _mirror(i + 1, n), _mirror(i + 2, n), _mirror(i + 3, n)
         if k == 1:
             out[p, 0] = w0 * coef[i0, 0] + w1 * coef[i1, 0] + w2 * coef[i2, 0] + w3 * coef[i3, 0]
         elif k == 2:
@@ -138,25 +146,52 @@ def _newton_steps(coef: np.ndarray, offset: float, th: np.ndarray, t0: float, dt
             tj = t[j]
             pos = (tj - t0) * inv_dt
             x = pos + offset
-            if not math.isfinite(x):
+            if x >= 1.0 and x < n - 2.0:
+                b = int(x)
+                w0, w1, w2, w3 = _weights(x, b)
+                value = (w0 * coef[b - 1, 0] + w1 * coef[b, 0] + w2 * coef[b + 1, 0]
+                         + w3 * coef[b + 2, 0])
+            elif math.isfinite(x):
+                b = int(math.floor(x))
+                w0, w1, w2, w3 = _weights(x, b)
+                value = (w0 * coef[_mirror(b - 1, n), 0] + w1 * coef[_mirror(b, n), 0]
+                         + w2 * coef[_mirror(b + 1, n), 0] + w3 * coef[_mirror(b + 2, n), 0])
+            else:
                 t[j] = math.nan
                 continue
-            fl = math.floor(x)
-            y = x - fl
-            z = 1.0 - y
-            w0 = z * z * z * _SIXTH
-            w1 = (y * y * (y - 2.0) * 3.0 + 4.0) * _SIXTH
-            w2 = (z * z * (z - 2.0) * 3.0 + 4.0) * _SIXTH
-            w3 = 1.0 - w0 - w1 - w2
-            b = int(fl) - 1
-            if x >= 1.0 and x < n - 2.0:
-                value = (w0 * coef[b, 0] + w1 * coef[b + 1, 0] + w2 * coef[b + 2, 0]
-                         + w3 * coef[b + 3, 0])
-            else:
-                value = (w0 * coef[_mirror(b, n), 0] + w1 * coef[_mirror(b + 1, n), 0]
-                         + w2 * coef[_mirror(b + 2, n), 0] + w3 * coef[_mirror(b + 3, n), 0])
             i = min(max(int(pos), 0), last)
             t[j] = tj - (value - targets[j]) * dt / (th[i + 1] - th[i])
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"contract"})
+def _period_mean(coef: np.ndarray, offset: float, step: float, n_per: int, m: int,
+                 out: np.ndarray) -> None:
+    """out[c] = mean over r < n_per of the splines at index (r·m + c)·step (+ offset): the
+    average over whole periods of m points spaced ``step`` samples apart."""
+    n, k = coef.shape
+    out[:] = 0.0
+    for r in range(n_per):
+        for c in range(m):
+            x = (r * m + c) * step + offset
+            if x >= 1.0 and x < n - 2.0:
+                b = int(x)
+                w0, w1, w2, w3 = _weights(x, b)
+                i0, i1, i2, i3 = b - 1, b, b + 1, b + 2
+            elif math.isfinite(x):
+                b = int(math.floor(x))
+                w0, w1, w2, w3 = _weights(x, b)
+                i0, i1, i2, i3 = (_mirror(b - 1, n), _mirror(b, n), _mirror(b + 1, n),
+                                  _mirror(b + 2, n))
+            else:
+                for j in range(k):
+                    out[c, j] = math.nan
+                continue
+            for j in range(k):
+                out[c, j] += (w0 * coef[i0, j] + w1 * coef[i1, j] + w2 * coef[i2, j]
+                              + w3 * coef[i3, j])
+    for c in range(m):
+        for j in range(k):
+            out[c, j] /= n_per
 
 
 #: samples point-reflected past each end before prefiltering (see :class:`UniformSpline`)
@@ -202,6 +237,16 @@ class UniformSpline:
                       float(t0), float(dt), np.ascontiguousarray(targets, dtype=np.float64), t,
                       int(steps))
         return t
+
+    def period_mean(self, step: float, n_per: int, m: int) -> np.ndarray:
+        """Mean over ``n_per`` periods of the values at indices i·``step``, i = r·m + c
+        (r < n_per, c < m): the same as ``self(np.arange(n_per * m) * step)`` reshaped to
+        (n_per, m, ...) and averaged over periods, without the n_per·m values."""
+        out = np.empty((m, self._coef.shape[1]))
+        _period_mean(self._coef, float(self.pad), float(step), int(n_per), int(m), out)
+        if self.complex:
+            out = out.view(np.complex128)
+        return out.reshape((m,) + self.shape[1:])
 
     def __call__(self, pos: np.ndarray) -> np.ndarray:
         """Values at fractional indices ``pos`` (0 = first sample), shape pos.shape + (C,)."""
