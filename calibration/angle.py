@@ -28,9 +28,9 @@ import numpy as np
 
 from calibration.errors import EdgeDataError, EstimationError, TableMismatchError
 from calibration.sequence import EdgeCount, count_edges
-from calibration.signature import (KNOTS_PER_REV, SensorEdges, estimate, pole_orders,
-                                   remove_low_orders)
-from calibration.speed import fit_smooth
+from calibration.signature import (KNOTS_PER_REV, SensorEdges, estimate, once_per_rev,
+                                   pole_orders, remove_low_orders)
+from calibration.speed import SmoothFitter
 
 TWO_PI = 2.0 * math.pi
 #: least normalised correlation of the ring fingerprint for a table to be accepted
@@ -58,11 +58,11 @@ def residual_pattern(t: np.ndarray, count: np.ndarray, edges_per_rev: int,
     t = np.asarray(t, dtype=np.float64)
     count = np.asarray(count, dtype=np.int64)
     N = int(edges_per_rev)
-    nominal = TWO_PI * (count - count[0]) / N
+    rel = count - count[0]
+    nominal = TWO_PI * rel / N
     period = (t[-1] - t[0]) / max(count[-1] - count[0], 1) * N
-    extra = np.stack([np.cos(nominal), np.sin(nominal)])
-    fit = fit_smooth(t, nominal, period / knots_per_rev, extra=extra)
-    return fit(t) - nominal
+    fitter = SmoothFitter(t, period / knots_per_rev, extra=once_per_rev(np.mod(rel, N), N))
+    return fitter.residual(fitter.fit(nominal), nominal)
 
 
 def binned_pattern(resid: np.ndarray, count: np.ndarray, N: int) -> np.ndarray:

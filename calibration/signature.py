@@ -167,7 +167,6 @@ class _Track:
     fit: SmoothFit | None = None
     resid: np.ndarray | None = None
     c: np.ndarray | None = None          # count space (index n mod N), per iteration
-    once: np.ndarray | None = None       # fitted once-per-revolution term at each edge
 
 
 def _revolution_period_s(t: np.ndarray, count: np.ndarray, n_per_rev: int) -> float:
@@ -193,10 +192,19 @@ def _track(src: SensorEdges, knots_per_rev: float) -> _Track:
     period = _revolution_period_s(t, count, N)
     c0 = count - count[0]
     nominal = TWO_PI * c0 / N
-    extra = np.stack([np.cos(nominal), np.sin(nominal)])
+    pos = np.mod(c0, N)
+    extra = once_per_rev(pos, N)
     knot_s = period / knots_per_rev
-    return _Track(src=src, t=t, count=c0, nominal=nominal, knot_s=knot_s, pos=np.mod(c0, N),
+    return _Track(src=src, t=t, count=c0, nominal=nominal, knot_s=knot_s, pos=pos,
                   extra=extra, fitter=SmoothFitter(t, knot_s, extra=extra))
+
+
+def once_per_rev(pos: np.ndarray, N: int) -> np.ndarray:
+    """cos α, sin α of the nominal angle α = 2π·pos/N of edges at positions ``pos`` (count mod
+    N) of the revolution, (2, n): looked up in a table of the N angles (exact to the last bit,
+    where the cosine of a large unwrapped angle carries its rounding)."""
+    a = TWO_PI * np.arange(N) / N
+    return np.stack([np.cos(a)[pos], np.sin(a)[pos]])
 
 
 def _rev_rows(count: np.ndarray, N: int, shift: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -228,8 +236,7 @@ def _spline_pass(tr: _Track) -> None:
     own regressor pair), and refresh the residual θ̂(t_n) − α_n."""
     y = tr.nominal if tr.c is None else tr.nominal + tr.c[tr.pos]
     tr.fit = tr.fitter.fit(y)
-    tr.resid = tr.fit(tr.t) - tr.nominal
-    tr.once = tr.fit.extra_coef @ tr.extra
+    tr.resid = tr.fitter.residual(tr.fit, tr.nominal)
 
 
 def _speed_range(tracks: Sequence[_Track]) -> tuple[float, float]:
@@ -538,7 +545,9 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
     delta = state.get("delta", np.zeros(K))
     offsets = grid_offsets(a1 * np.exp(2j * np.pi * (delta + shifts + revs.frac) / N)) \
         if "a1" in state else np.zeros_like(zbar0)
-    refine = 0 if state.get("passes", 0) >= 2 else (3 if "a1" not in state else 1)
+    # two Gauss–Newton steps in the first pass (a third moved a1 by 1e-4 of itself, undone by
+    # the second pass's step on the refitted residuals), one in the second
+    refine = 0 if state.get("passes", 0) >= 2 else (2 if "a1" not in state else 1)
     state["passes"] = state.get("passes", 0) + 1
     for _ in range(refine):
         zbar = zbar0 + offsets
@@ -857,6 +866,19 @@ def fft_friendly_length(n: int) -> int:
 
 
 # --- public entry points --------------------------------------------------------------------
+def _converged(change: float, previous: float, tol_rad: float) -> bool:
+    """Whether the backfitting has converged: the last pass moved no correction by ``tol_rad``,
+    or what the passes still to come would move it, at the rate of the last two (the
+    alternation converges geometrically, each pass by a few per cent of the one before), is
+    below it."""
+    if change < tol_rad:
+        return True
+    if not (math.isfinite(previous) and previous > 0):
+        return False
+    rate = change / previous
+    return rate < 0.5 and change * rate / (1.0 - rate) < tol_rad
+
+
 def check_options(method: str, knots_per_rev: float, window: str) -> None:
     """Refuse an unknown method or window and a speed fit with too many knots (one line)."""
     if method not in ("single", "joint"):
@@ -919,6 +941,7 @@ def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: 
     cs: list[np.ndarray] = []
     uncertainties: Callable[[], list[np.ndarray]] = list
     joint_state: dict = {}
+    previous = math.inf
     for it in range(1, max_iter + 1):
         cs, uncertainties = (_combine_joint(tracks, revs, pole_pairs, figures, joint_state)
                              if method == "joint" else _combine_single(tracks, revs))
@@ -931,14 +954,17 @@ def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: 
             tr.c = c
         for tr in tracks:
             _spline_pass(tr)
-        if change < tol_rad:
+        if _converged(change, previous, tol_rad):
             break
+        previous = change
     out = {}
     for tr, c, u in zip(tracks, cs, uncertainties()):
         N = tr.src.edges_per_rev
         raw = tr.resid - float(np.mean(tr.resid))
-        # what the model leaves: noise, non-synchronous orbit (runout is in `once`)
-        after = tr.resid - tr.c[np.mod(tr.count, N)] + tr.once
+        # what the model leaves: noise, non-synchronous orbit (runout is in `once`, the fitted
+        # once-per-revolution term at each edge)
+        once = tr.fit.extra_coef[0] * tr.extra[0] + tr.fit.extra_coef[1] * tr.extra[1]
+        after = tr.resid - tr.c[tr.pos] + once
         after -= float(np.mean(after))
         corr, unc, origin_rel = _to_table(c, u, direction, pole_pairs)
         k = names.index(tr.src.name)

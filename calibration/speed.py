@@ -34,6 +34,8 @@ from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from calibration.errors import EdgeDataError
 
+#: the sums over samples may be reordered (vectorised): rounding-level differences only
+_REASSOC = {"reassoc", "contract"}
 #: relative weight of the second-difference penalty (against the mean diagonal of BᵀB)
 PENALTY = 1e-7
 
@@ -62,9 +64,10 @@ class SmoothFit:
                          True).reshape(t.shape)
 
 
-# The kernels below use the B-splines times 6 (integer coefficients: no division per sample)
-# and accumulate the sums of one knot interval in scalars until the interval changes (the
-# samples are in time order), so consecutive samples do not wait on each other's stores.
+# The kernels use the B-splines times 6 (integer coefficients: no division per sample). For
+# the fitter's own samples (in time order) each sample's knot interval and position in it are
+# found once (:func:`_locate`); the per-fit passes then run interval by interval with that
+# interval's sums in scalars, so consecutive samples do not wait on each other's stores.
 @numba.njit(cache=True, nogil=True)
 def _interval(t, t0, inv_h, n_int):
     """Knot interval of time t (clipped to the fitted span) and the position s in it (0..1)."""
@@ -79,36 +82,126 @@ def _interval(t, t0, inv_h, n_int):
 
 @numba.njit(cache=True, nogil=True)
 def _evaluate(t, t0, h, coef, slope, intercept, derivative):
-    """Spline plus trend (or their derivative) at every time of t: the 4 non-zero uniform cubic
-    B-splines of each sample's interval."""
+    """Spline plus trend (or their derivative) at every time of t (any order): the 4 non-zero
+    uniform cubic B-splines of each sample's interval."""
     n_int = coef.size - 3
     inv_h = 1.0 / h
     out = np.empty(t.size)
     for i in range(t.size):
         j, s = _interval(t[i], t0, inv_h, n_int)
         s2 = s * s
-        c0 = coef[j]
-        c1 = coef[j + 1]
-        c2 = coef[j + 2]
-        c3 = coef[j + 3]
+        r = 1.0 - s
         if derivative:
-            r = 1.0 - s
-            v = -r * r * c0 + (3.0 * s2 - 4.0 * s) * c1 + (-3.0 * s2 + 2.0 * s + 1.0) * c2 \
-                + s2 * c3
+            v = -r * r * coef[j] + (3.0 * s2 - 4.0 * s) * coef[j + 1] \
+                + (-3.0 * s2 + 2.0 * s + 1.0) * coef[j + 2] + s2 * coef[j + 3]
             out[i] = 0.5 * v * inv_h + slope
         else:
-            r = 1.0 - s
             s3 = s2 * s
-            v = r * r * r * c0 + (3.0 * s3 - 6.0 * s2 + 4.0) * c1 \
-                + (-3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0) * c2 + s3 * c3
+            v = r * r * r * coef[j] + (3.0 * s3 - 6.0 * s2 + 4.0) * coef[j + 1] \
+                + (-3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0) * coef[j + 2] + s3 * coef[j + 3]
             out[i] = v * (1.0 / 6.0) + slope * (t[i] - t0) + intercept
     return out
 
 
 @numba.njit(cache=True, nogil=True)
-def _trend(t, y, w):
-    """Weighted straight line through (t − t[0], y): (slope, intercept), two passes (centred
-    sums keep the precision of a long recording)."""
+def _locate(t, t0, h, n_int):
+    """Position of each sample in its knot interval (s, 0..1) and the first sample of every
+    interval (starts, n_int + 1 entries); t in time order."""
+    inv_h = 1.0 / h
+    s = np.empty(t.size)
+    starts = np.empty(n_int + 1, np.int64)
+    jp = -1
+    for i in range(t.size):
+        j, si = _interval(t[i], t0, inv_h, n_int)
+        s[i] = si
+        while jp < j:
+            jp += 1
+            starts[jp] = i
+    while jp < n_int:
+        jp += 1
+        starts[jp] = t.size
+    return s, starts
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
+def _gram(s, starts, w, X):
+    """The banded BᵀWB (upper form for solveh_banded: ab[3 − d, j + d] = A[j, j + d]),
+    BᵀWX (n_coef, q) and XᵀWX (q, q)."""
+    n_int = starts.size - 1
+    n_coef = n_int + 3
+    q = X.shape[0]
+    ab = np.zeros((4, n_coef))
+    for j in range(n_int):
+        # A[j + p, j + r] (r ≥ p) of this interval: a<p><r>
+        a00 = a01 = a02 = a03 = a11 = a12 = a13 = a22 = a23 = a33 = 0.0
+        for i in range(starts[j], starts[j + 1]):
+            x = s[i]
+            x2 = x * x
+            x3 = x2 * x
+            r = 1.0 - x
+            b0 = r * r * r
+            b1 = 3.0 * x3 - 6.0 * x2 + 4.0
+            b2 = -3.0 * x3 + 3.0 * x2 + 3.0 * x + 1.0
+            b3 = x3
+            w0 = w[i] * b0
+            w1 = w[i] * b1
+            w2 = w[i] * b2
+            w3 = w[i] * b3
+            a00 += w0 * b0
+            a01 += w0 * b1
+            a02 += w0 * b2
+            a03 += w0 * b3
+            a11 += w1 * b1
+            a12 += w1 * b2
+            a13 += w1 * b3
+            a22 += w2 * b2
+            a23 += w2 * b3
+            a33 += w3 * b3
+        ab[3, j] += a00
+        ab[2, j + 1] += a01
+        ab[1, j + 2] += a02
+        ab[0, j + 3] += a03
+        ab[3, j + 1] += a11
+        ab[2, j + 2] += a12
+        ab[1, j + 3] += a13
+        ab[3, j + 2] += a22
+        ab[2, j + 3] += a23
+        ab[3, j + 3] += a33
+    for d in range(4):
+        for m in range(n_coef):
+            ab[d, m] *= 1.0 / 36.0
+    btx = np.zeros((n_coef, q))
+    xtx = np.zeros((q, q))
+    for c in range(q):
+        for j in range(n_int):
+            a0 = a1 = a2 = a3 = 0.0
+            for i in range(starts[j], starts[j + 1]):
+                x = s[i]
+                x2 = x * x
+                x3 = x2 * x
+                r = 1.0 - x
+                wx = w[i] * X[c, i]
+                a0 += wx * (r * r * r)
+                a1 += wx * (3.0 * x3 - 6.0 * x2 + 4.0)
+                a2 += wx * (-3.0 * x3 + 3.0 * x2 + 3.0 * x + 1.0)
+                a3 += wx * x3
+            btx[j, c] += a0 * (1.0 / 6.0)
+            btx[j + 1, c] += a1 * (1.0 / 6.0)
+            btx[j + 2, c] += a2 * (1.0 / 6.0)
+            btx[j + 3, c] += a3 * (1.0 / 6.0)
+        for a in range(c + 1):
+            acc = 0.0
+            for i in range(s.size):
+                acc += w[i] * X[c, i] * X[a, i]
+            xtx[a, c] = acc
+            xtx[c, a] = acc
+    return ab, btx, xtx
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
+def _fit_sums(t, s, starts, y, w, X):
+    """The weighted straight line through (t − t[0], y) (slope, intercept: centred sums keep
+    the precision of a long recording), then BᵀW r and XᵀW r of what it leaves, r."""
     t0 = t[0]
     sw = 0.0
     st = 0.0
@@ -126,142 +219,54 @@ def _trend(t, y, w):
         var += w[i] * d * d
         cov += w[i] * d * (y[i] - ym)
     slope = cov / var if var > 0.0 else 0.0
-    return slope, ym - slope * tm
-
-
-@numba.njit(cache=True, nogil=True)
-def _weighted_basis_sums(t, v, t0, h, n_int):
-    """Σ v_i·B_p(t_i) per coefficient (the B-splines times 6)."""
-    inv_h = 1.0 / h
-    out = np.zeros(n_int + 3)
-    a0 = a1 = a2 = a3 = 0.0
-    jp = -1
-    for i in range(t.size):
-        j, s = _interval(t[i], t0, inv_h, n_int)
-        if j != jp:
-            if jp >= 0:
-                out[jp] += a0
-                out[jp + 1] += a1
-                out[jp + 2] += a2
-                out[jp + 3] += a3
-            a0 = a1 = a2 = a3 = 0.0
-            jp = j
-        s2 = s * s
-        s3 = s2 * s
-        r = 1.0 - s
-        vi = v[i]
-        a0 += vi * (r * r * r)
-        a1 += vi * (3.0 * s3 - 6.0 * s2 + 4.0)
-        a2 += vi * (-3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0)
-        a3 += vi * s3
-    if jp >= 0:
-        out[jp] += a0
-        out[jp + 1] += a1
-        out[jp + 2] += a2
-        out[jp + 3] += a3
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _dot(a, b):
-    """Σ a·b with four partial sums (independent additions; no BLAS threads)."""
-    s0 = s1 = s2 = s3 = 0.0
-    n4 = a.size - a.size % 4
-    for i in range(0, n4, 4):
-        s0 += a[i] * b[i]
-        s1 += a[i + 1] * b[i + 1]
-        s2 += a[i + 2] * b[i + 2]
-        s3 += a[i + 3] * b[i + 3]
-    for i in range(n4, a.size):
-        s0 += a[i] * b[i]
-    return (s0 + s1) + (s2 + s3)
-
-
-@numba.njit(cache=True, nogil=True)
-def _gram(t, w, X, t0, h, n_int):
-    """The banded BᵀWB (upper form for solveh_banded: ab[3 − d, j + d] = A[j, j + d]),
-    BᵀWX (n_coef, q) and XᵀWX (q, q)."""
-    n_coef = n_int + 3
+    intercept = ym - slope * tm
     q = X.shape[0]
-    inv_h = 1.0 / h
-    ab = np.zeros((4, n_coef))
-    # A[j + p, j + r] (r ≥ p) of one interval, in scalars: a<p><r>
-    a00 = a01 = a02 = a03 = a11 = a12 = a13 = a22 = a23 = a33 = 0.0
-    jp = -1
-    for i in range(t.size + 1):
-        if i < t.size:
-            j, s = _interval(t[i], t0, inv_h, n_int)
-        else:
-            j, s = -2, 0.0
-        if j != jp:
-            if jp >= 0:
-                ab[3, jp] += a00
-                ab[2, jp + 1] += a01
-                ab[1, jp + 2] += a02
-                ab[0, jp + 3] += a03
-                ab[3, jp + 1] += a11
-                ab[2, jp + 2] += a12
-                ab[1, jp + 3] += a13
-                ab[3, jp + 2] += a22
-                ab[2, jp + 3] += a23
-                ab[3, jp + 3] += a33
-            a00 = a01 = a02 = a03 = a11 = a12 = a13 = a22 = a23 = a33 = 0.0
-            jp = j
-        if i == t.size:
-            break
-        s2 = s * s
-        s3 = s2 * s
-        r = 1.0 - s
-        b0 = r * r * r
-        b1 = 3.0 * s3 - 6.0 * s2 + 4.0
-        b2 = -3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0
-        b3 = s3
-        wi = w[i]
-        w0 = wi * b0
-        w1 = wi * b1
-        w2 = wi * b2
-        w3 = wi * b3
-        a00 += w0 * b0
-        a01 += w0 * b1
-        a02 += w0 * b2
-        a03 += w0 * b3
-        a11 += w1 * b1
-        a12 += w1 * b2
-        a13 += w1 * b3
-        a22 += w2 * b2
-        a23 += w2 * b3
-        a33 += w3 * b3
-    for d in range(4):
-        for m in range(n_coef):
-            ab[d, m] *= 1.0 / 36.0
-    btx = np.zeros((n_coef, q))
-    xtx = np.zeros((q, q))
-    wx = np.empty(t.size)
-    for c in range(q):
-        for i in range(t.size):
-            wx[i] = w[i] * X[c, i]
-        col = _weighted_basis_sums(t, wx, t0, h, n_int)
-        for m in range(n_coef):
-            btx[m, c] = col[m] * (1.0 / 6.0)
-        for a in range(q):
-            xtx[a, c] = _dot(wx, X[a])
-    return ab, btx, xtx
-
-
-@numba.njit(cache=True, nogil=True)
-def _projections(t, y, w, X, t0, h, n_int, slope, intercept):
-    """BᵀW r and XᵀW r of the residual r = y − trend."""
-    q = X.shape[0]
-    wr = np.empty(t.size)
-    for i in range(t.size):
-        wr[i] = w[i] * (y[i] - (slope * (t[i] - t0) + intercept))
-    rhs = _weighted_basis_sums(t, wr, t0, h, n_int)
-    for m in range(rhs.size):
-        rhs[m] *= 1.0 / 6.0
+    n_int = starts.size - 1
+    rhs = np.zeros(n_int + 3)
     xtr = np.zeros(q)
+    for j in range(n_int):
+        a0 = a1 = a2 = a3 = 0.0
+        for i in range(starts[j], starts[j + 1]):
+            x = s[i]
+            x2 = x * x
+            x3 = x2 * x
+            r = 1.0 - x
+            wr = w[i] * (y[i] - (slope * (t[i] - t0) + intercept))
+            a0 += wr * (r * r * r)
+            a1 += wr * (3.0 * x3 - 6.0 * x2 + 4.0)
+            a2 += wr * (-3.0 * x3 + 3.0 * x2 + 3.0 * x + 1.0)
+            a3 += wr * x3
+        rhs[j] += a0 * (1.0 / 6.0)
+        rhs[j + 1] += a1 * (1.0 / 6.0)
+        rhs[j + 2] += a2 * (1.0 / 6.0)
+        rhs[j + 3] += a3 * (1.0 / 6.0)
     for c in range(q):
-        xtr[c] = _dot(wr, X[c])
-    return rhs, xtr
+        acc = 0.0
+        for i in range(t.size):
+            acc += w[i] * (y[i] - (slope * (t[i] - t0) + intercept)) * X[c, i]
+        xtr[c] = acc
+    return slope, intercept, rhs, xtr
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
+def _residual(t, s, starts, coef, slope, intercept, base):
+    """(spline + trend)(t) − base at the located samples."""
+    t0 = t[0]
+    out = np.empty(t.size)
+    for j in range(starts.size - 1):
+        c0 = coef[j]
+        c1 = coef[j + 1]
+        c2 = coef[j + 2]
+        c3 = coef[j + 3]
+        for i in range(starts[j], starts[j + 1]):
+            x = s[i]
+            x2 = x * x
+            x3 = x2 * x
+            r = 1.0 - x
+            v = r * r * r * c0 + (3.0 * x3 - 6.0 * x2 + 4.0) * c1 \
+                + (-3.0 * x3 + 3.0 * x2 + 3.0 * x + 1.0) * c2 + x3 * c3
+            out[i] = v * (1.0 / 6.0) + slope * (t[i] - t0) + intercept - base[i]
+    return out
 
 
 def _add_penalty(ab: np.ndarray) -> None:
@@ -283,7 +288,7 @@ def _add_penalty(ab: np.ndarray) -> None:
 
 class SmoothFitter:
     """The least-squares smooth fit at fixed samples (see :func:`fit_smooth`), factorised once:
-    :meth:`fit` then costs two passes over the samples for each new ``y``."""
+    :meth:`fit` then costs a few passes over the samples for each new ``y``."""
 
     def __init__(self, t: np.ndarray, knot_spacing_s: float, weights: np.ndarray | None = None,
                  extra: np.ndarray | None = None) -> None:
@@ -307,12 +312,19 @@ class SmoothFitter:
             if X.shape[1] != t.size:
                 raise EdgeDataError(f"fit_smooth: extra regressors have {X.shape[1]} samples, "
                                     f"t {t.size}")
+        # the passes run over the samples in time order (edges come so; anything else is
+        # sorted here and the results put back in the caller's order)
+        self.order = None
+        if bool(np.any(t[1:] < t[:-1])):
+            self.order = np.argsort(t, kind="stable")
+            t, w, X = t[self.order], w[self.order], np.ascontiguousarray(X[:, self.order])
         self.t, self.w, self.X, self.has_extra = t, w, X, extra is not None
         self.t0 = float(t[0])
         span = float(t[-1] - self.t0)
         self.n_int = max(1, int(round(span / knot_spacing_s)))
         self.h = span / self.n_int if span > 0 else 1.0
-        ab, btx, xtx = _gram(t, w, X, self.t0, self.h, self.n_int)
+        self.s, self.starts = _locate(t, self.t0, self.h, self.n_int)
+        ab, btx, xtx = _gram(self.s, self.starts, w, X)
         _add_penalty(ab)
         self.chol = cholesky_banded(ab, check_finite=False)
         if self.has_extra:
@@ -326,10 +338,10 @@ class SmoothFitter:
         y = np.ascontiguousarray(y, dtype=np.float64)
         if y.shape != self.t.shape:
             raise EdgeDataError(f"fit_smooth: t has {self.t.size} samples, y has {y.size}")
+        if self.order is not None:
+            y = y[self.order]
         # linear trend first: the spline then fits a small remainder, which keeps its precision
-        slope, intercept = _trend(self.t, y, self.w)
-        rhs, xtr = _projections(self.t, y, self.w, self.X, self.t0, self.h, self.n_int,
-                                slope, intercept)
+        slope, intercept, rhs, xtr = _fit_sums(self.t, self.s, self.starts, y, self.w, self.X)
         a = cho_solve_banded((self.chol, False), rhs, check_finite=False)
         if not self.has_extra:
             return SmoothFit(t0=self.t0, h=self.h, coef=a, slope=slope, intercept=intercept)
@@ -337,6 +349,18 @@ class SmoothFitter:
         coef = a - self.a_btx @ e
         return SmoothFit(t0=self.t0, h=self.h, coef=coef, slope=slope, intercept=intercept,
                          extra_coef=e)
+
+    def residual(self, fit: SmoothFit, base: np.ndarray) -> np.ndarray:
+        """fit(t) − ``base`` at the fitter's samples (for a fit it made), in one pass."""
+        base = np.ascontiguousarray(base, dtype=np.float64)
+        if self.order is not None:
+            base = base[self.order]
+        out = _residual(self.t, self.s, self.starts, fit.coef, fit.slope, fit.intercept, base)
+        if self.order is not None:
+            back = np.empty_like(self.order)
+            back[self.order] = np.arange(self.order.size)
+            out = out[back]
+        return out
 
 
 def fit_smooth(t: np.ndarray, y: np.ndarray, knot_spacing_s: float,
