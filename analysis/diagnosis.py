@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import fft as sfft
 
 from analysis.errors import SignalError
 from analysis.indicators import (ENERGY_UNIT_M2, Ellipse, SpectralIndicator, pca_ellipse,
@@ -27,6 +28,7 @@ from analysis.order import (DETECT_RATIO, AngleGrid, FaultOrderEstimate, OrderSi
                             OrderSpectrum, PeriodicAverage, angle_grid, anti_alias_xy, cage_order,
                             estimate_fault_order, lowpass_orders, notch, order_psd,
                             periodic_average, resample_on, synchronous_average)
+from analysis.order import _lowpass_dft
 from analysis.probes import ProbeOrbit, find_resonances
 
 
@@ -191,8 +193,10 @@ def _source(label: str, grid: AngleGrid, t: np.ndarray, z: np.ndarray, settings:
     ks = tuple(k for k in settings.search_harmonics
                if not any(k * (settings.fault_order - delta) < hi and
                           k * (settings.fault_order + delta) > lo for lo, hi in skip_orders))
+    # one DFT of the residual serves the fault-order spectrum and the defect's band limit
+    dft = sfft.fft(resid)
     own = estimate_fault_order(resid, spr, settings.fault_order, settings.search_halfwidth,
-                               ks or settings.search_harmonics, settings.fault_method)
+                               ks or settings.search_harmonics, settings.fault_method, _dft=dft)
     if fault_order is not None:
         f0 = fault_order
     else:
@@ -201,7 +205,7 @@ def _source(label: str, grid: AngleGrid, t: np.ndarray, z: np.ndarray, settings:
         f0 = own.estimated if own.detected else settings.fault_order
     cage = periodic_average(resid, spr / cage_order(f0, settings.n_elements))
     spectrum = done[1] if done is not None else order_psd(resid, spr, settings.segment_revs)
-    defect = lowpass_orders(resid, spr, (settings.band_harmonics + 0.5) * f0)
+    defect = _lowpass_dft(dft, spr, (settings.band_harmonics + 0.5) * f0)
     res = SourceResult(
         label=label, order=osig, sync=sync, residual=resid, defect=defect, cage=cage,
         spectrum=spectrum,

@@ -86,13 +86,6 @@ def add_line(out: np.ndarray, first, last, num: int, den: int) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def centred_windowed(v: np.ndarray, mean, w: np.ndarray, out: np.ndarray) -> None:
-    """out[i] = (v[i] − mean)·w[i]."""
-    for i in range(v.size):
-        out[i] = (v[i] - mean) * w[i]
-
-
-@numba.njit(cache=True, nogil=True)
 def shifted_power(s: np.ndarray, out: np.ndarray) -> None:
     """|s|² in ascending order of frequency (the FFT's bins rolled by N//2, as fftshift)."""
     n = s.size
@@ -247,3 +240,17 @@ def turning(th: np.ndarray) -> tuple[int, int]:
         if not (th[i + 1] - th[i]) * direction > 0:
             return direction, i
     return direction, -1
+
+
+@numba.njit(cache=True, nogil=True)
+def hann_band(x: np.ndarray, total: complex, j: int, out: np.ndarray) -> None:
+    """Bins −j..j of the DFT of (v − mean v)·(½ − ½cos(2πt/n)) from the DFT ``x`` of v (n
+    points; ``total`` = Σv): W_k = ½X'_k − ¼(X'_(k−1) + X'_(k+1)), X' = X less ``total`` at
+    bin 0. Bins 0..j go to out[0..j], bins −j..−1 to out[m−j..m−1] (m = out.size)."""
+    n = x.size
+    m = out.size
+    for k in range(-j, j + 1):
+        a = x[(k - 1) % n] - (total if (k - 1) % n == 0 else 0.0)
+        b = x[k % n] - (total if k % n == 0 else 0.0)
+        c = x[(k + 1) % n] - (total if (k + 1) % n == 0 else 0.0)
+        out[k % m] = 0.5 * b - 0.25 * (a + c)

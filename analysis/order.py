@@ -469,7 +469,13 @@ def lowpass_orders(values: np.ndarray, samples_per_rev: int, max_order: float) -
         spec = sfft.rfft(v, axis=0)
         spec[sfft.rfftfreq(n, d=1.0 / samples_per_rev) > max_order] = 0
         return sfft.irfft(spec, n, axis=0, overwrite_x=True)
-    spec = sfft.fft(v, axis=0)
+    return _lowpass_dft(sfft.fft(v, axis=0), samples_per_rev, max_order)
+
+
+def _lowpass_dft(spec: np.ndarray, samples_per_rev: int, max_order: float) -> np.ndarray:
+    """:func:`lowpass_orders` of the complex signal whose DFT (along axis 0) is ``spec``
+    (overwritten)."""
+    n = spec.shape[0]
     # the bins above the band form one run in the FFT's order (positive orders rise to the
     # Nyquist order, then the negative ones rise from −Nyquist): zero that run
     f = sfft.fftfreq(n, d=1.0 / samples_per_rev)
@@ -515,38 +521,32 @@ class FaultOrderEstimate:
         return 1.0 - self.estimated / self.theoretical
 
 
-def _spectrum(values: np.ndarray, samples_per_rev: int, pad: int,
-              max_order: float) -> tuple[np.ndarray, np.ndarray]:
+def _spectrum(values: np.ndarray, samples_per_rev: int, pad: int, max_order: float,
+              dft: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Power spectrum of the Hann-windowed signal on a grid ``pad`` times finer than the DFT's,
     over |order| ≤ ``max_order`` only: the windowed signal's DFT is cut to that band, brought
     back to a short time signal and zero-padded (the same interpolation as padding the whole
-    record, at a fraction of the cost)."""
+    record, at a fraction of the cost).
+
+    The window is the periodic Hann, ½ − ½cos(2πt/n): its DFT has three taps, so the windowed
+    signal's DFT is taken from the signal's own (``dft``, computed here when not given; the
+    band limit of :func:`lowpass_orders` shares it) as X_k/2 − (X_(k−1) + X_(k+1))/4, the
+    mean removed from X_0."""
     v = np.asarray(values)
     n = v.shape[0]
     n_revs = n / samples_per_rev
-    v = np.ascontiguousarray(v, dtype=np.complex128 if np.iscomplexobj(v) else np.float64)
-    w = np.empty(n, dtype=v.dtype)
-    kernels.centred_windowed(v, v.mean(), _symmetric_hann(n), w)
-    spec = sfft.fft(w, overwrite_x=True)
+    if dft is None:
+        dft = sfft.fft(v)
     j = min(int(math.ceil(max_order * n_revs)) + 4, (n - 1) // 2)
     m = sfft.next_fast_len(2 * j + 1)
     cut = np.zeros(m, dtype=complex)
-    cut[:j + 1] = spec[:j + 1]
-    cut[m - j:] = spec[n - j:]
+    kernels.hann_band(dft, complex(np.sum(v)), j, cut)
     short = sfft.ifft(cut, overwrite_x=True)
     nfft = sfft.next_fast_len(m * pad)
     p = np.empty(nfft)
     kernels.shifted_power(sfft.fft(short, nfft, overwrite_x=True), p)
     # the bins in ascending order of frequency, as fftshift(fftfreq(nfft, n_revs/m))
     return (np.arange(nfft) - nfft // 2) * (1.0 / (nfft * (n_revs / m))), p
-
-
-@functools.lru_cache(maxsize=8)
-def _symmetric_hann(n: int) -> np.ndarray:
-    """np.hanning(n), computed once per length (read-only)."""
-    w = np.hanning(n)
-    w.flags.writeable = False
-    return w
 
 
 @functools.lru_cache(maxsize=8)
@@ -565,7 +565,8 @@ def _power_at(f: np.ndarray, p: np.ndarray, orders: np.ndarray) -> np.ndarray:
 def estimate_fault_order(values: np.ndarray, samples_per_rev: int, theoretical: float,
                          search_halfwidth: float | None = None,
                          harmonics: Sequence[int] = range(1, 11),
-                         method: str | int = "comb", pad: int = 8) -> FaultOrderEstimate:
+                         method: str | int = "comb", pad: int = 8,
+                         _dft: np.ndarray | None = None) -> FaultOrderEstimate:
     """Find the fault order near ``theoretical`` in a non-synchronous order-domain signal.
 
     Step 1 of the paper's two-step strategy (§4.6): f̂0 = argmax |X(f)|² in
@@ -591,15 +592,17 @@ def estimate_fault_order(values: np.ndarray, samples_per_rev: int, theoretical: 
     if not ks:
         raise FaultOrderError(f"no harmonic of the fault order {theoretical:g} lies below the "
                               f"Nyquist order {nyq:g}")
-    f, p = _spectrum(v, samples_per_rev, pad, max(ks) * (theoretical + delta) + 1.0)
+    f, p = _spectrum(v, samples_per_rev, pad, max(ks) * (theoretical + delta) + 1.0, _dft)
     df = f[1] - f[0]
     per: list[tuple[int, float, float]] = []
     norms = {}
-    for k in ks:
-        band = np.linspace(k * (theoretical - delta), k * (theoretical + delta),
-                           max(16, int(2 * k * delta / df) + 1))
-        pw = _power_at(f, p, band)
-        med = float(np.median(pw)) or 1.0
+    # every harmonic's search band in one interpolation, then band by band
+    bands = [np.linspace(k * (theoretical - delta), k * (theoretical + delta),
+                         max(16, int(2 * k * delta / df) + 1)) for k in ks]
+    powers = np.split(_power_at(f, p, np.concatenate(bands)),
+                      np.cumsum([b.size for b in bands])[:-1])
+    for k, band, pw in zip(ks, bands, powers):
+        med = _median(pw) or 1.0
         norms[k] = med
         j = int(np.argmax(pw))
         per.append((k, _refine(band, pw, j) / k, float(pw[j] / med)))
@@ -612,8 +615,9 @@ def estimate_fault_order(values: np.ndarray, samples_per_rev: int, theoretical: 
         step = 1.0 / n_revs / max(ks) / 10
         cand = np.arange(theoretical - delta, theoretical + delta + step / 2, step)
         score = np.zeros_like(cand)
-        for k in ks:
-            score += _power_at(f, p, k * cand) / norms[k]
+        comb = _power_at(f, p, np.concatenate([k * cand for k in ks])).reshape(len(ks), -1)
+        for i, k in enumerate(ks):
+            score += comb[i] / norms[k]
         j = int(np.argmax(score))
         est = _refine(cand, score, j)
         ratio = float(score[j] / len(ks))
@@ -623,6 +627,13 @@ def estimate_fault_order(values: np.ndarray, samples_per_rev: int, theoretical: 
     return FaultOrderEstimate(theoretical=float(theoretical), estimated=float(est),
                               search_halfwidth=delta, method=used, harmonics=ks, per_harmonic=per,
                               resolution=1.0 / n_revs / max(ks), peak_ratio=ratio)
+
+
+def _median(x: np.ndarray) -> float:
+    """np.median of a 1-D float array (the two middle values by partition, averaged)."""
+    n = x.size
+    part = np.partition(x, [(n - 1) // 2, n // 2])
+    return float((part[(n - 1) // 2] + part[n // 2]) / 2)
 
 
 def _refine(x: np.ndarray, y: np.ndarray, j: int) -> float:

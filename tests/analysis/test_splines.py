@@ -225,3 +225,17 @@ def test_probe_orbit_equals_the_least_squares_formulation():
     np.testing.assert_array_equal(po.t, t[sel])
     np.testing.assert_allclose(po.x, ref[0], rtol=0, atol=1e-18)
     np.testing.assert_allclose(po.y, ref[1], rtol=0, atol=1e-18)
+
+
+@pytest.mark.parametrize("complex_", [True, False])
+def test_fault_order_spectrum_windowing_by_three_taps_equals_windowing_the_signal(complex_):
+    from analysis import kernels
+    n, j = 6000, 700
+    v = RNG.standard_normal(n) + (1j * RNG.standard_normal(n) if complex_ else 0) + 0.3
+    direct = np.fft.fft((v - v.mean()) * sps.get_window("hann", n))
+    out = np.zeros(2 * j + 11, dtype=complex)
+    kernels.hann_band(np.fft.fft(v), complex(np.sum(v)), j, out)
+    m = out.size
+    np.testing.assert_allclose(out[:j + 1], direct[:j + 1], rtol=0, atol=1e-12 * n)
+    np.testing.assert_allclose(out[m - j:], direct[n - j:], rtol=0, atol=1e-12 * n)
+    assert np.all(out[j + 1:m - j] == 0)
