@@ -25,10 +25,9 @@ from analysis.indicators import (ENERGY_UNIT_M2, Ellipse, SpectralIndicator, pca
                                  spectral_indicator)
 from analysis.orbit import Orbit, resample_signal
 from analysis.order import (DETECT_RATIO, AngleGrid, FaultOrderEstimate, OrderSignal,
-                            OrderSpectrum, PeriodicAverage, angle_grid, anti_alias_xy, cage_order,
-                            estimate_fault_order, lowpass_orders, notch, order_psd,
-                            periodic_average, resample_on, synchronous_average)
-from analysis.order import _lowpass_dft
+                            OrderSpectrum, PeriodicAverage, _estimate_fault_order, _lowpass_dft,
+                            angle_grid, anti_alias_xy, cage_order, lowpass_orders, notch,
+                            order_psd, periodic_average, resample_on, synchronous_average)
 from analysis.probes import ProbeOrbit, find_resonances
 
 
@@ -195,8 +194,8 @@ def _source(label: str, grid: AngleGrid, t: np.ndarray, z: np.ndarray, settings:
                           k * (settings.fault_order + delta) > lo for lo, hi in skip_orders))
     # one DFT of the residual serves the fault-order spectrum and the defect's band limit
     dft = sfft.fft(resid)
-    own = estimate_fault_order(resid, spr, settings.fault_order, settings.search_halfwidth,
-                               ks or settings.search_harmonics, settings.fault_method, _dft=dft)
+    own = _estimate_fault_order(resid, spr, settings.fault_order, settings.search_halfwidth,
+                                ks or settings.search_harmonics, settings.fault_method, 8, dft)
     if fault_order is not None:
         f0 = fault_order
     else:

@@ -565,8 +565,7 @@ def _power_at(f: np.ndarray, p: np.ndarray, orders: np.ndarray) -> np.ndarray:
 def estimate_fault_order(values: np.ndarray, samples_per_rev: int, theoretical: float,
                          search_halfwidth: float | None = None,
                          harmonics: Sequence[int] = range(1, 11),
-                         method: str | int = "comb", pad: int = 8,
-                         _dft: np.ndarray | None = None) -> FaultOrderEstimate:
+                         method: str | int = "comb", pad: int = 8) -> FaultOrderEstimate:
     """Find the fault order near ``theoretical`` in a non-synchronous order-domain signal.
 
     Step 1 of the paper's two-step strategy (§4.6): f̂0 = argmax |X(f)|² in
@@ -576,6 +575,15 @@ def estimate_fault_order(values: np.ndarray, samples_per_rev: int, theoretical: 
     every harmonic votes and a noisy one cannot pull the peak. ``search_halfwidth`` δ (orders)
     defaults to 3 % of f0 (slip in rolling bearings is typically 1–2 %). The peak is refined by
     a parabola through the three highest grid points. Complex signals (X + iY) count ± orders."""
+    return _estimate_fault_order(values, samples_per_rev, theoretical, search_halfwidth,
+                                 harmonics, method, pad, None)
+
+
+def _estimate_fault_order(values: np.ndarray, samples_per_rev: int, theoretical: float,
+                          search_halfwidth: float | None, harmonics: Sequence[int],
+                          method: str | int, pad: int,
+                          dft: np.ndarray | None) -> FaultOrderEstimate:
+    """:func:`estimate_fault_order`, given the DFT of ``values`` when it is already known."""
     v = np.asarray(values)
     n_revs = v.shape[0] / samples_per_rev
     if n_revs < 4:
@@ -592,7 +600,7 @@ def estimate_fault_order(values: np.ndarray, samples_per_rev: int, theoretical: 
     if not ks:
         raise FaultOrderError(f"no harmonic of the fault order {theoretical:g} lies below the "
                               f"Nyquist order {nyq:g}")
-    f, p = _spectrum(v, samples_per_rev, pad, max(ks) * (theoretical + delta) + 1.0, _dft)
+    f, p = _spectrum(v, samples_per_rev, pad, max(ks) * (theoretical + delta) + 1.0, dft)
     df = f[1] - f[0]
     per: list[tuple[int, float, float]] = []
     norms = {}
