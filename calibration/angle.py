@@ -27,10 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calibration.errors import EdgeDataError, EstimationError, TableMismatchError
-from calibration.sequence import EdgeCount, count_edges
-from calibration.signature import (KNOTS_PER_REV, SensorEdges, estimate, once_per_rev,
+from calibration.sequence import EdgeCount, LocalPeriod, count_edges
+from calibration.signature import (KNOTS_PER_REV, SensorEdges, estimate, nominal_fit,
                                    pole_orders, remove_low_orders)
-from calibration.speed import SmoothFitter
 
 TWO_PI = 2.0 * math.pi
 #: least normalised correlation of the ring fingerprint for a table to be accepted
@@ -54,15 +53,9 @@ def nominal_angles(count: np.ndarray, edges_per_rev: int, direction: int = 1) ->
 def residual_pattern(t: np.ndarray, count: np.ndarray, edges_per_rev: int,
                      knots_per_rev: float = KNOTS_PER_REV) -> np.ndarray:
     """Per-edge residual of the nominal angle (count increasing) against a smooth fit in time
-    with its once-per-revolution term: the periodic pattern of the sensor plus noise (rad)."""
-    t = np.asarray(t, dtype=np.float64)
-    count = np.asarray(count, dtype=np.int64)
-    N = int(edges_per_rev)
-    rel = count - count[0]
-    nominal = TWO_PI * rel / N
-    period = (t[-1] - t[0]) / max(count[-1] - count[0], 1) * N
-    fitter = SmoothFitter(t, period / knots_per_rev, extra=once_per_rev(np.mod(rel, N), N))
-    return fitter.residual(fitter.fit(nominal), nominal)
+    with its once-per-revolution term: the periodic pattern of the sensor plus noise (rad;
+    :func:`calibration.signature.nominal_fit`)."""
+    return nominal_fit(t, count, edges_per_rev, knots_per_rev).resid
 
 
 def binned_pattern(resid: np.ndarray, count: np.ndarray, N: int) -> np.ndarray:
@@ -224,7 +217,7 @@ def sensor_angles(name: str, tick: np.ndarray, level: np.ndarray | None, start_t
                   level0: int | None = None, pole_pairs: int = 1,
                   direction: int | None = None, allow_mismatch: bool = False,
                   knots_per_rev: float = KNOTS_PER_REV,
-                  period: np.ndarray | None = None) -> SensorAngles:
+                  period: LocalPeriod | None = None) -> SensorAngles:
     """Angle samples of one sensor (arrays in, arrays out).
 
     ``tick``/``level``/``seq``: the decoded edges of the sensor's channel; ``gaps``: (n, 2)

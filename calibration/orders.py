@@ -133,6 +133,41 @@ def ring_estimators(cov, phi, z, idx, ring, band):
 
 
 @numba.njit(cache=True, nogil=True)
+def revolution_scatter(raw, ramp, w):
+    """The weighted mean over revolutions of per-revolution spectra and their scatter.
+
+    ``raw`` (K, M, n): sensor k's spectrum in revolution m; ``ramp`` (K, n): the phase that
+    takes sensor k to the common frame (Z = raw·ramp); ``w`` (M): revolution weights. Returns
+    z̄ (K, n) = Σ w Z / Σ w and C (n, K, K) = Σ w (Z − z̄)(Z − z̄)ᴴ / Σ w."""
+    K, M, n = raw.shape
+    wsum = 0.0
+    for m in range(M):
+        wsum += w[m]
+    rbar = np.zeros((K, n), np.complex128)
+    for k in range(K):
+        for m in range(M):
+            for i in range(n):
+                rbar[k, i] += w[m] * raw[k, m, i]
+        for i in range(n):
+            rbar[k, i] /= wsum
+    zbar = np.empty((K, n), np.complex128)
+    for k in range(K):
+        for i in range(n):
+            zbar[k, i] = rbar[k, i] * ramp[k, i]
+    C = np.zeros((n, K, K), np.complex128)
+    for k in range(K):
+        for l in range(k, K):
+            for i in range(n):
+                acc = 0j
+                for m in range(M):
+                    acc += w[m] * (raw[k, m, i] - rbar[k, i]) * np.conj(raw[l, m, i] - rbar[l, i])
+                v = acc * ramp[k, i] * np.conj(ramp[l, i]) / wsum
+                C[i, k, l] = v
+                C[i, l, k] = np.conj(v)
+    return zbar, C
+
+
+@numba.njit(cache=True, nogil=True)
 def _lag_correlation(x, N, d):
     """Re Σ_n x(n)·exp(−2πi n d/N) (powers of one phasor: no exp per order)."""
     step = complex(math.cos(-2.0 * math.pi * d / N), math.sin(-2.0 * math.pi * d / N))

@@ -12,12 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.angle import (SensorAngles, binned_pattern, edge_times, residual_pattern,
-                               resynchronise, sensor_angles)
+from calibration.angle import SensorAngles, binned_pattern, edge_times, resynchronise, sensor_angles
 from calibration.errors import EstimationError, TableMismatchError
-from calibration.sequence import CleanEdges, EdgeCount, clean_edges, count_edges
-from calibration.signature import (KNOTS_PER_REV, PeriodCheck, SensorEdges, SignatureEstimate,  # noqa: F401
-                                   check_options, estimate, fft_friendly_length,
+from calibration.sequence import CleanEdges, EdgeCount, LocalPeriod, clean_edges, count_edges
+from calibration.signature import (KNOTS_PER_REV, NominalFit, PeriodCheck, SensorEdges,  # noqa: F401
+                                   SignatureEstimate, check_options, estimate,
+                                   estimate_prefitted, fft_friendly_length, nominal_fit,
                                    remove_low_orders, revolution_period)
 from calibration.table import CalibrationTable, SensorTable, check_rig
 
@@ -46,12 +46,23 @@ class EdgeArrays:
 def prepare_sensor(name: str, edges: EdgeArrays, start_tick: int, clock_hz: float,
                    edges_per_rev: int, angle_rad: float, pole_pairs: int,
                    gaps: np.ndarray | None = None, check_period: bool = True,
-                   knots_per_rev: float = KNOTS_PER_REV, *, period: np.ndarray | None = None
+                   knots_per_rev: float = KNOTS_PER_REV, *, period: LocalPeriod | None = None
                    ) -> tuple[SensorEdges, EdgeCount, list[int]]:
     """Number one sensor's edges, check the revolution period, re-synchronise runs after gaps
     on the signature pattern of the longest run; the estimator's input for that sensor.
     ``period``: the local edge period of the edges' intervals when known
     (:attr:`calibration.sequence.CleanEdges.period`)."""
+    return _prepare_sensor(name, edges, start_tick, clock_hz, edges_per_rev, angle_rad,
+                           pole_pairs, gaps, check_period, knots_per_rev, period)[:3]
+
+
+def _prepare_sensor(name: str, edges: EdgeArrays, start_tick: int, clock_hz: float,
+                    edges_per_rev: int, angle_rad: float, pole_pairs: int,
+                    gaps: np.ndarray | None, check_period: bool, knots_per_rev: float,
+                    period: LocalPeriod | None
+                    ) -> tuple[SensorEdges, EdgeCount, list[int], NominalFit | None]:
+    """:func:`prepare_sensor`, and the speed fit of the longest run when that run is all the
+    edges (the estimator's first fit of the sensor, made once)."""
     N = int(edges_per_rev)
     ec = count_edges(edges.tick, edges.level, edges.seq, gaps, name=name, period=period)
     t = edge_times(edges.tick, start_tick, clock_hz)
@@ -61,7 +72,8 @@ def prepare_sensor(name: str, edges: EdgeArrays, start_tick: int, clock_hz: floa
     if lr.stop - lr.start < 2 * N:
         raise EstimationError(f"sensor '{name}': the longest run without a gap has "
                               f"{lr.stop - lr.start} edges, fewer than two revolutions ({2 * N})")
-    resid = residual_pattern(t[lr], ec.count[lr], N, knots_per_rev)
+    nf = nominal_fit(t[lr], ec.count[lr], N, knots_per_rev)
+    resid = nf.resid
     if check_period:
         # on the longest stretch of the run with an FFT-friendly length (≤ 1 % shorter): the
         # check's transforms of an arbitrary length cost 5-10x more
@@ -78,7 +90,8 @@ def prepare_sensor(name: str, edges: EdgeArrays, start_tick: int, clock_hz: floa
             count = count - shifts[0]
             shifts = [s - shifts[0] for s in shifts]
     lv = None if edges.level is None else np.asarray(edges.level)
-    return SensorEdges(name, t, count, N, angle_rad, lv), ec, shifts
+    return SensorEdges(name, t, count, N, angle_rad, lv), ec, shifts, \
+        (nf if len(runs) == 1 else None)
 
 
 def _period_message(name: str, pc: PeriodCheck) -> str:
@@ -107,16 +120,17 @@ def estimate_from_edges(rig: object, edges: Mapping[str, EdgeArrays], start_tick
     """Signature estimate of the sensors in ``edges`` (name → :class:`EdgeArrays`), with the
     rig (an :class:`fpga.rig.Rig`) giving edges per revolution, angles and pole pairs."""
     check_options(method, knots_per_rev, window)
-    inputs = []
+    inputs, prefits = [], []
     resync = {}
     for name, e in edges.items():
         s = rig.sensor(name)
         e, cl = e.cleaned()
-        se, ec, shifts = prepare_sensor(
+        se, ec, shifts, prefit = _prepare_sensor(
             name, e, start_tick, clock_hz, rig.edges_per_rev(s), s.angle_rad,
             rig.encoder.pole_pairs, None if gaps is None else gaps.get(name), check_period,
-            knots_per_rev, period=cl.period)
+            knots_per_rev, cl.period)
         inputs.append(se)
+        prefits.append(prefit)
         # after re-synchronisation: the edges the numbering skips (the ring's, exactly, once
         # the runs are placed on the signature pattern)
         missing = int(se.count[-1] - se.count[0] + 1 - se.count.size)
@@ -126,8 +140,8 @@ def estimate_from_edges(rig: object, edges: Mapping[str, EdgeArrays], start_tick
                         "out_of_order_removed": cl.out_of_order,
                         "fields_repaired": cl.repaired,
                         "dropouts": cl.after_dropout}
-    est = estimate(inputs, method=method, pole_pairs=rig.encoder.pole_pairs,
-                   direction=direction, knots_per_rev=knots_per_rev, window=window)
+    est = estimate_prefitted(inputs, prefits, method=method, pole_pairs=rig.encoder.pole_pairs,
+                             direction=direction, knots_per_rev=knots_per_rev, window=window)
     est.figures["edges"] = resync
     return est
 

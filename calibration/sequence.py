@@ -88,9 +88,9 @@ class CleanEdges:
     ``out_of_order`` (edges whose timestamp breaks the time order: damaged words) and
     ``repaired`` (isolated sequence numbers and levels that disagreed with both neighbours),
     ``after_dropout`` (the first edge after each gap the core never saw, removed) and
-    ``period``: :func:`local_period` of the kept edges' intervals (ticks), or None when edges
-    were removed after it was measured (:func:`count_edges` takes it instead of measuring it
-    again)."""
+    ``period``: the local period of the kept edges' intervals (:class:`LocalPeriod`), or None
+    when edges were removed after it was measured (:func:`count_edges` takes it instead of
+    measuring it again)."""
 
     tick: np.ndarray
     level: np.ndarray | None
@@ -100,7 +100,7 @@ class CleanEdges:
     out_of_order: int
     repaired: int = 0
     after_dropout: int = 0
-    period: np.ndarray | None = None
+    period: LocalPeriod | None = None
 
 
 def time_order(tick: np.ndarray) -> np.ndarray:
@@ -167,18 +167,19 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
     tk = t[idx]
     glitch = np.zeros(t.size, dtype=bool)
     n_pulses = 0
-    measured: list = [idx.size, None]     # the local period of the edges idx (measured once)
+    # the intervals of the edges idx and their local period, measured once: edges are only
+    # ever removed after it, so a set of kept edges of the same size is the same edges
+    dt0 = np.diff(tk)
+    period = LocalPeriod(dt0) if tk.size > 2 else None
 
-    def period_of(k: np.ndarray) -> np.ndarray | None:
-        """The local period of edges t[k] when it is the one measured (edges are only ever
-        removed after it: the same count is the same edges), else None."""
-        return measured[1] if k.size == measured[0] else None
+    def intervals(k: np.ndarray) -> tuple[np.ndarray, LocalPeriod | None]:
+        """The intervals of edges t[k] and their local period when it is the one measured."""
+        if k.size == idx.size:
+            return dt0, period
+        return np.diff(t[k]), None
 
-    if tk.size > 2:
-        dt = np.diff(tk)
-        period = local_period(dt)
-        measured[1] = period
-        short = np.flatnonzero(dt < GLITCH_FRACTION * period)
+    if period is not None:
+        short = np.flatnonzero(period.below(dt0, GLITCH_FRACTION))
         if short.size:
             cut = np.flatnonzero(np.diff(short) != 1)
             first = short[np.concatenate(([0], cut + 1))]
@@ -188,11 +189,13 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
             # edge, not a pulse: only the edge off the edge grid goes (as a damaged edge)
             j = first[length == 1]
             j = j[(j >= 1) & (j + 2 < tk.size)]
-            span = (tk[np.minimum(j + 2, tk.size - 1)] - tk[np.maximum(j - 1, 0)]) / period[j]
+            span = (tk[np.minimum(j + 2, tk.size - 1)] - tk[np.maximum(j - 1, 0)]) / period.at(j)
             moved = j[span >= 1.5]
             if moved.size:
+                p_moved = period.at(moved)
+
                 def off_grid(e: np.ndarray) -> np.ndarray:
-                    u = (tk[e] - tk[moved - 1]) / period[moved]
+                    u = (tk[e] - tk[moved - 1]) / p_moved
                     return np.abs(u - np.round(u))
                 worse = np.where(off_grid(moved) >= off_grid(moved + 1), moved, moved + 1)
                 keep[idx[worse]] = False
@@ -207,48 +210,57 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
             np.add.at(marks, lo, 1)
             np.add.at(marks, hi, -1)
             glitch[idx[np.cumsum(marks[:-1]) > 0]] = True
-    keep &= ~glitch
+    n_glitch = int(np.count_nonzero(glitch))
+    if n_glitch:
+        keep &= ~glitch
     repaired = 0
     renumbered = None
     if seq is not None:
-        before = np.cumsum(glitch) - glitch
-        renumbered = np.mod(np.asarray(seq, dtype=np.int64) - before, SEQ_MOD)
+        renumbered = np.asarray(seq, dtype=np.int64)
+        if n_glitch:
+            renumbered = renumbered - (np.cumsum(glitch) - glitch)
+        renumbered = renumbered & (SEQ_MOD - 1)
     if renumbered is not None and np.count_nonzero(keep) >= 3:
         k = np.flatnonzero(keep)
         sq = renumbered[k]
+        d, lp = intervals(k)
+        step = _step(sq[:-1], sq[1:])               # from each kept edge to the next
         # a lone damaged sequence number: it jumps away and straight back (the step across
         # it is 2) between normal intervals
-        one = _regular(t[k], period_of(k))
-        one[1:-1] &= (_step(sq[:-2], sq[1:-1]) != 1) & (_step(sq[1:-1], sq[2:]) != 1) & \
-            (_step(sq[:-2], sq[2:]) == 2)
-        renumbered[k[one]] = np.mod(sq[np.flatnonzero(one) - 1] + 1, SEQ_MOD)
-        repaired += int(np.count_nonzero(one))
+        one = _regular_intervals(d, lp)
+        one[1:-1] &= (step[:-1] != 1) & (step[1:] != 1) & (((step[:-1] + step[1:])
+                                                             & (SEQ_MOD - 1)) == 2)
+        if one.any():
+            renumbered[k[one]] = (sq[np.flatnonzero(one) - 1] + 1) & (SEQ_MOD - 1)
+            repaired += int(np.count_nonzero(one))
+            sq = renumbered[k]
+            step = _step(sq[:-1], sq[1:])
         # an edge of another channel (a damaged channel field): its sequence number fits
         # neither neighbour while they are consecutive
-        sq = renumbered[k]
         foreign = np.zeros(k.size, bool)
-        foreign[1:-1] = (_step(sq[:-2], sq[1:-1]) != 1) & (_step(sq[:-2], sq[2:]) == 1)
-        keep[k[foreign]] = False
-        n_order += int(np.count_nonzero(foreign))
+        foreign[1:-1] = (step[:-1] != 1) & (((step[:-1] + step[1:]) & (SEQ_MOD - 1)) == 1)
+        if foreign.any():
+            keep[k[foreign]] = False
+            n_order += int(np.count_nonzero(foreign))
     n_after = 0
     if renumbered is not None and np.count_nonzero(keep) >= 3:
         # edges the core never saw (a sensor dropout: a timing gap with consecutive sequence
         # numbers): the first edge after it is where the line came back, not a ring edge
         k = np.flatnonzero(keep)
-        dt = np.diff(t[k])
+        d, lp = intervals(k)
         steps = _step(renumbered[k[:-1]], renumbered[k[1:]])
-        pk = period_of(k)
-        back = np.flatnonzero((dt > JUMP_FACTOR * (local_period(dt) if pk is None else pk))
-                              & (steps == 1)) + 1
-        keep[k[back]] = False
-        n_after = int(back.size)
-        # it took a sequence number of its own: the edges after it count one fewer
-        gone = np.zeros(t.size, np.int64)
-        gone[k[back]] = 1
-        renumbered = np.mod(renumbered - (np.cumsum(gone) - gone), SEQ_MOD)
+        long = lp.exceeds(d, JUMP_FACTOR) if lp is not None else d > JUMP_FACTOR * local_period(d)
+        back = np.flatnonzero(long & (steps == 1)) + 1
+        if back.size:
+            keep[k[back]] = False
+            n_after = int(back.size)
+            # it took a sequence number of its own: the edges after it count one fewer
+            gone = np.zeros(t.size, np.int64)
+            gone[k[back]] = 1
+            renumbered = (renumbered - (np.cumsum(gone) - gone)) & (SEQ_MOD - 1)
     kept = np.flatnonzero(keep)
     tk = t[kept]
-    out_period = period_of(kept)
+    d_out, out_period = intervals(kept)
     out_seq = None if renumbered is None else renumbered[kept]
     out_level = None
     if level is not None:
@@ -256,27 +268,27 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
         if out_level.size >= 3 and np.mean(out_level[1:] != out_level[:-1]) > 0.9:
             # a lone damaged level: it breaks the alternation on both sides
             lv = out_level.astype(np.int8)
-            one = _regular(tk, out_period)
+            one = _regular_intervals(d_out, out_period)
             one[1:-1] &= (lv[1:-1] == lv[:-2]) & (lv[1:-1] == lv[2:])
             out_level[one] ^= 1
             repaired += int(np.count_nonzero(one))
     return CleanEdges(tk, out_level, out_seq, keep, n_pulses, n_order, repaired, n_after,
-                      out_period if tk.size > 2 else None)
+                      out_period)
 
 
-def _regular(tick: np.ndarray, period: np.ndarray | None = None) -> np.ndarray:
-    """Edges whose intervals to both neighbours are normal (< 1.5 local periods; ``period``:
-    the local period of these intervals when already measured)."""
-    out = np.zeros(tick.size, bool)
-    if tick.size >= 3:
-        dt = np.diff(tick)
-        ok = dt < 1.5 * (local_period(dt) if period is None else period)
+def _regular_intervals(dt: np.ndarray, period: LocalPeriod | None) -> np.ndarray:
+    """Edges (of the intervals ``dt``) whose intervals to both neighbours are normal (< 1.5
+    local periods; ``period``: their local period when measured already)."""
+    out = np.zeros(dt.size + 1, bool)
+    if dt.size >= 2:
+        ok = period.below(dt, 1.5) if period is not None else dt < 1.5 * local_period(dt)
         out[1:-1] = ok[:-1] & ok[1:]
     return out
 
 
 def _step(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.mod(b - a, SEQ_MOD)
+    """Sequence-number steps from a to b, modulo 2¹⁵ (a power of two: the low bits)."""
+    return (b - a) & (SEQ_MOD - 1)
 
 
 def local_period(dt: np.ndarray, window: int = 63) -> np.ndarray:
@@ -287,6 +299,77 @@ def local_period(dt: np.ndarray, window: int = 63) -> np.ndarray:
     pair = 0.5 * (dt[1:] + dt[:-1]).astype(np.float64)
     pair = np.append(pair, pair[-1])
     return median_filter(pair, size=min(window, pair.size), mode="nearest")
+
+
+class LocalPeriod:
+    """:func:`local_period` of a channel's intervals, measured where it is needed.
+
+    A threshold test against it (``dt > 1.8 × period``) is decided exactly by the running
+    minimum and maximum of the same window wherever the interval is clear of the threshold
+    at both (every interval of a normal recording); the median itself, a running rank filter
+    that cost as much as the rest of the edge numbering, is computed only for the intervals
+    left (near a gap or a glitch) and where its value is asked for (:meth:`at`)."""
+
+    #: a shorter channel gets its medians all at once (scipy's rank filter)
+    FULL_BELOW = 512
+
+    def __init__(self, dt: np.ndarray, window: int = 63) -> None:
+        """``dt``: the intervals (ticks); ``window``: as :func:`local_period`."""
+        dt = np.asarray(dt)
+        self.size = dt.size
+        self.window = window
+        self.full: np.ndarray | None = None
+        if dt.size < max(self.FULL_BELOW, 2 * window):
+            self.full = local_period(dt, window)
+            self.lo = self.hi = self.full
+            return
+        pair = 0.5 * (dt[1:] + dt[:-1]).astype(np.float64)
+        self.pair = np.append(pair, pair[-1])
+        self.lo, self.hi = _window_bounds(self.pair, window)
+
+    def at(self, i: np.ndarray) -> np.ndarray:
+        """The exact local period (ticks) at intervals ``i``: what :func:`local_period`
+        gives there."""
+        i = np.asarray(i, dtype=np.int64)
+        if self.full is not None:
+            return self.full[i]
+        h = self.window // 2
+        rows = np.clip(i[:, None] + np.arange(-h, h + 1)[None, :], 0, self.size - 1)
+        return np.partition(self.pair[rows], h, axis=1)[:, h] if i.size else np.zeros(0)
+
+    def exceeds(self, x: np.ndarray, factor: float) -> np.ndarray:
+        """x > factor × period, elementwise over all intervals (x of their length)."""
+        out = x > factor * self.hi                  # above the largest value: above the median
+        unsure = np.flatnonzero(~out & (x > factor * self.lo))
+        if unsure.size:
+            out[unsure] = x[unsure] > factor * self.at(unsure)
+        return out
+
+    def below(self, x: np.ndarray, factor: float) -> np.ndarray:
+        """x < factor × period, elementwise over all intervals (x of their length)."""
+        out = x < factor * self.lo
+        unsure = np.flatnonzero(~out & (x < factor * self.hi))
+        if unsure.size:
+            out[unsure] = x[unsure] < factor * self.at(unsure)
+        return out
+
+
+def _window_bounds(x: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of x over a window centred on each sample (edge samples
+    repeated beyond the ends): the extremes of the blocks of ``window // 2 + 1`` samples that
+    cover it (the window's own extremes or wider ones)."""
+    h = window // 2
+    b = h + 1
+    n = x.size
+    # padded like the median filter's "nearest" mode, then cut in blocks of b samples
+    padded = np.concatenate((np.full(h, x[0]), x, np.full(h + (-(n + 2 * h)) % b, x[-1])))
+    blocks = padded.reshape(-1, b)
+    bmin = np.append(blocks.min(axis=1), [np.inf, np.inf])
+    bmax = np.append(blocks.max(axis=1), [-np.inf, -np.inf])
+    # sample i's window is padded[i : i + 2h + 1]: blocks i // b to (i + 2h) // b, at most 3
+    lo3 = np.minimum(np.minimum(bmin[:-2], bmin[1:-1]), bmin[2:])
+    hi3 = np.maximum(np.maximum(bmax[:-2], bmax[1:-1]), bmax[2:])
+    return np.repeat(lo3, b)[:n], np.repeat(hi3, b)[:n]
 
 
 def _rate(tick: np.ndarray, lo: int, hi: int) -> float:
@@ -301,13 +384,13 @@ def _rate(tick: np.ndarray, lo: int, hi: int) -> float:
 
 def count_edges(tick: np.ndarray, level: np.ndarray | None = None,
                 seq: np.ndarray | None = None, gaps: np.ndarray | None = None,
-                name: str = "edges", *, period: np.ndarray | None = None) -> EdgeCount:
+                name: str = "edges", *, period: LocalPeriod | None = None) -> EdgeCount:
     """Number the captured edges of one channel, counting missing ones (see module docstring).
 
     ``tick``: int64 capture ticks, increasing; ``level``: level after each edge (uint8) or
     None; ``seq``: 15-bit sequence numbers or None; ``gaps``: (n, 2) tick ranges where the
     recording reports missing data (overflow records, sequence jumps) or None; ``period``:
-    :func:`local_period` of ``np.diff(tick)`` when the caller has it (:class:`CleanEdges`),
+    the local period of ``np.diff(tick)`` when the caller has it (:attr:`CleanEdges.period`),
     else measured here."""
     check_edges(tick, level, name)
     tick = np.asarray(tick, dtype=np.int64)
@@ -315,15 +398,15 @@ def count_edges(tick: np.ndarray, level: np.ndarray | None = None,
     if n < 2:
         raise EdgeDataError(f"{name}: {n} edges; a calibration needs a recording with edges")
     dt = np.diff(tick)
-    if period is None or np.shape(period) != dt.shape:
-        period = local_period(dt)
-    suspect = dt > JUMP_FACTOR * period
+    if period is None or period.size != dt.size:
+        period = LocalPeriod(dt)
+    suspect = period.exceeds(dt, JUMP_FACTOR)
     seq_step = None
     if seq is not None:
         seq = np.asarray(seq, dtype=np.int64)
         if seq.shape != tick.shape:
             raise EdgeDataError(f"{name}: seq has shape {seq.shape}, tick {tick.shape}")
-        seq_step = np.mod(np.diff(seq), SEQ_MOD)
+        seq_step = np.diff(seq) & (SEQ_MOD - 1)
         suspect |= seq_step != 1
     alternating = False
     if level is not None:
@@ -350,7 +433,7 @@ def count_edges(tick: np.ndarray, level: np.ndarray | None = None,
         r1 = _rate(tick, before_lo, j + 1)
         r2 = _rate(tick, j + 1, after_hi)
         rates = [r for r in (r1, r2) if np.isfinite(r) and r > 0]
-        rate = float(np.mean(rates)) if rates else 1.0 / period[j]
+        rate = float(np.mean(rates)) if rates else 1.0 / float(period.at(np.array([j]))[0])
         expected = dt[j] * rate - 1.0            # missing edges the timing suggests
         m = int(round(expected))
         if alternating:

@@ -53,7 +53,7 @@ import numpy as np
 import scipy.fft
 
 from calibration.errors import EstimationError
-from calibration.orders import golden_peak, ring_estimators
+from calibration.orders import golden_peak, revolution_scatter, ring_estimators
 from calibration.speed import SmoothFit, SmoothFitter
 
 TWO_PI = 2.0 * math.pi
@@ -177,7 +177,36 @@ def _revolution_period_s(t: np.ndarray, count: np.ndarray, n_per_rev: int) -> fl
     return span_t / span_n * n_per_rev
 
 
-def _track(src: SensorEdges, knots_per_rev: float) -> _Track:
+@dataclass(frozen=True)
+class NominalFit:
+    """The speed fit of edges' nominal angle (:func:`nominal_fit`): ``fitter`` (the
+    :class:`calibration.speed.SmoothFitter` at the edge times, with the once-per-revolution
+    pair), its ``fit`` and ``resid`` = fit(t) − nominal angle (rad per edge)."""
+
+    fitter: SmoothFitter
+    fit: SmoothFit
+    resid: np.ndarray
+
+
+def nominal_fit(t: np.ndarray, count: np.ndarray, edges_per_rev: int,
+                knots_per_rev: float = KNOTS_PER_REV) -> NominalFit:
+    """Smooth fit in time (s) of the nominal angle 2π(count − count[0])/N of edges (count
+    increasing), with its once-per-revolution term, and what it leaves at each edge: the
+    periodic pattern of the sensor plus noise (rad)."""
+    t = np.asarray(t, dtype=np.float64)
+    count = np.asarray(count, dtype=np.int64)
+    N = int(edges_per_rev)
+    rel = count - count[0]
+    nominal = TWO_PI * rel / N
+    period = (t[-1] - t[0]) / max(count[-1] - count[0], 1) * N
+    fitter = SmoothFitter(t, period / knots_per_rev, extra=once_per_rev(np.mod(rel, N), N))
+    fit = fitter.fit(nominal)
+    return NominalFit(fitter, fit, fitter.residual(fit, nominal))
+
+
+def _track(src: SensorEdges, knots_per_rev: float, prefit: NominalFit | None = None) -> _Track:
+    """A sensor's working state after its first speed fit (``prefit``: that fit when the
+    caller made it on these very edges, :func:`nominal_fit`)."""
     t = np.asarray(src.t, dtype=np.float64)
     count = np.asarray(src.count, dtype=np.int64)
     if t.shape != count.shape or t.ndim != 1:
@@ -191,12 +220,12 @@ def _track(src: SensorEdges, knots_per_rev: float) -> _Track:
                               f"needs at least {MIN_REVOLUTIONS + 1} (record longer)")
     period = _revolution_period_s(t, count, N)
     c0 = count - count[0]
-    nominal = TWO_PI * c0 / N
+    nf = prefit if prefit is not None else nominal_fit(t, count, N, knots_per_rev)
     pos = np.mod(c0, N)
-    extra = once_per_rev(pos, N)
-    knot_s = period / knots_per_rev
-    return _Track(src=src, t=t, count=c0, nominal=nominal, knot_s=knot_s, pos=pos,
-                  extra=extra, fitter=SmoothFitter(t, knot_s, extra=extra))
+    extra = nf.fitter.X if nf.fitter.order is None else once_per_rev(pos, N)
+    return _Track(src=src, t=t, count=c0, nominal=TWO_PI * c0 / N,
+                  knot_s=period / knots_per_rev, pos=pos, extra=extra, fitter=nf.fitter,
+                  fit=nf.fit, resid=nf.resid)
 
 
 def once_per_rev(pos: np.ndarray, N: int) -> np.ndarray:
@@ -228,6 +257,9 @@ def _rev_rows(count: np.ndarray, N: int, shift: int = 0) -> tuple[np.ndarray, np
 
 def _matrix(values: np.ndarray, first: np.ndarray, N: int) -> np.ndarray:
     """Rows of N consecutive values starting at each index of ``first``."""
+    if first.size and bool(np.all(np.diff(first) == N)):
+        # back-to-back revolutions (no edge missing between them): a view, no copy
+        return values[first[0]:first[0] + first.size * N].reshape(first.size, N)
     return values[first[:, None] + np.arange(N)[None, :]]
 
 
@@ -391,9 +423,17 @@ def _eval_near_grid(spec: np.ndarray, delta: np.ndarray, N: int) -> np.ndarray:
     return out
 
 
+#: rows evaluated together (more spill the working arrays out of the cache: measured 0.026 ms
+#: per row and pass up to 6 rows, 0.044 at 9)
+_ROWS = 6
+
+
 def _to_uniform_rows(c: np.ndarray, iterations: int) -> np.ndarray:
     """:func:`to_uniform` of every row of c (R, N); each row iterates until its own step is
     below 1e-14 rad, as it would alone."""
+    if c.shape[0] > _ROWS:
+        return np.concatenate([_to_uniform_rows(c[i:i + _ROWS], iterations)
+                               for i in range(0, c.shape[0], _ROWS)])
     N = c.shape[-1]
     h = c.copy()
     act = np.arange(c.shape[0])
@@ -422,6 +462,9 @@ def to_uniform(c: np.ndarray, iterations: int = 12) -> np.ndarray:
 
 def _from_uniform_rows(h: np.ndarray, iterations: int) -> np.ndarray:
     """:func:`from_uniform` of every row of h (R, N), each row converging on its own."""
+    if h.shape[0] > _ROWS:
+        return np.concatenate([_from_uniform_rows(h[i:i + _ROWS], iterations)
+                               for i in range(0, h.shape[0], _ROWS)])
     N = h.shape[-1]
     spec = _rfft(h)
     dspec = 1j * np.arange(spec.shape[-1]) * spec
@@ -486,6 +529,9 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
     means = remove_low_orders(means[rows_k, to_own])
     ramp = np.exp(-2j * np.pi * np.outer(revs.frac, orders) / N)      # (K, n_ord)
     undo = np.conj(ramp)
+    # mean and covariance of the per-revolution scatter (noise and non-synchronous motion);
+    # the grid offsets below are the same for every revolution, so they do not change it
+    zbar0, C = revolution_scatter(raw, ramp, w)
 
     def grid_offsets(amp: np.ndarray) -> np.ndarray:
         """Per sensor, rfft of (uniform-grid samples − edge values) in the common frame, for the
@@ -497,13 +543,6 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
         d = (_to_uniform_rows(flat, 12) - flat).reshape(target.shape)
         return _rfft(d[..., rows_k, to_common]) * ramp
 
-    Z0 = raw * ramp[:, None, :]
-    zbar0 = np.einsum("m,kmn->kn", w, Z0) / wsum
-    # covariance of the per-revolution scatter (noise and non-synchronous motion), pooled; the
-    # grid offsets below are the same for every revolution, so they do not change it
-    D = Z0 - zbar0[:, None, :]
-    Dn = np.ascontiguousarray(D.transpose(2, 0, 1))                    # (n_ord, K, M)
-    C = ((Dn * w) @ np.conj(Dn).transpose(0, 2, 1)) / wsum
     m_eff = wsum ** 2 / np.sum(w ** 2)
     cov = _band_pool(C, ring, COV_BAND) / m_eff
     scale = np.real(np.trace(cov, axis1=1, axis2=2)) / K
@@ -545,9 +584,10 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
     delta = state.get("delta", np.zeros(K))
     offsets = grid_offsets(a1 * np.exp(2j * np.pi * (delta + shifts + revs.frac) / N)) \
         if "a1" in state else np.zeros_like(zbar0)
-    # two Gauss–Newton steps in the first pass (a third moved a1 by 1e-4 of itself, undone by
-    # the second pass's step on the refitted residuals), one in the second
-    refine = 0 if state.get("passes", 0) >= 2 else (2 if "a1" not in state else 1)
+    # one Gauss–Newton step in each of the first two passes: the second pass's step, on the
+    # refitted residuals, lands where it lands whatever the first pass ended on (measured:
+    # two or three steps in the first pass change the corrections by < 1e-10 rad)
+    refine = 1 if state.get("passes", 0) < 2 else 0
     state["passes"] = state.get("passes", 0) + 1
     for _ in range(refine):
         zbar = zbar0 + offsets
@@ -605,11 +645,14 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
     # ε_k(α + σ(α)) − ε_k(α) then lies at ring orders and differs between sensors. It is
     # predicted from the estimate itself (the sensor's pole-order part, shifted by its
     # ring-order part) as x_k, and enters the model as β·x_k with β fitted to the averages
-    # (1 when the interpolator works on the field angle, 0 when it does not).
+    # (1 when the interpolator works on the field angle, 0 when it does not). β and x_k are
+    # found alternately: three rounds from nothing in the first pass; later passes start from
+    # the last pass's term, which the backfitting hardly moves, and take one (measured: the
+    # corrections move by < 1e-10 rad against three rounds from nothing in every pass).
     zr = zbar[:, idx].T
-    cross = np.zeros((K, idx.size), dtype=np.complex128)
+    cross = state.get("cross", np.zeros((K, idx.size), dtype=np.complex128))
     beta = 0.0
-    for _ in range(3):
+    for _ in range(1 if "cross" in state else 3):
         L, tau2 = solve(zr - cross.T)
         model = apply(L, zr - cross.T) + cross.T
         spec = zbar.copy()
@@ -628,6 +671,7 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
         den = quad(xr, Mproj, xr)
         beta = float(np.clip(num / den, -2.0, 2.0)) if den > 0 else 0.0
         cross = beta * x_raw
+    state["cross"] = cross
     L, tau2 = solve(zr - cross.T)
     model = apply(L, zr - cross.T) + cross.T
     figures["cross_term_beta"] = beta
@@ -656,7 +700,7 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
         """Per sensor, the standard error of each edge's estimate from the per-revolution
         scatter (the same linear estimator applied to each revolution; the grid offsets and
         the fixed cross term are common to all revolutions and drop out)."""
-        dev = D.copy()
+        dev = raw * ramp[:, None, :] - zbar0[:, None, :]
         dev[:, :, :2] = 0.0
         Dr = np.ascontiguousarray(dev[:, :, idx].transpose(2, 0, 1))     # (n, K, M)
         dev[:, :, idx] = (L @ Dr).transpose(1, 2, 0)
@@ -900,7 +944,30 @@ def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: 
     sensor's own in the joint method); ``direction``: +1 if the angle increased during the
     recording, −1 if it decreased (:func:`calibration.angle.detect_direction`);
     ``knots_per_rev``: spline knots per revolution of the speed fit; ``window``: taper of the
-    synchronous average over revolutions (``rect``: equal weights, or ``hann``)."""
+    synchronous average over revolutions (``rect``: equal weights, or ``hann``); the
+    backfitting stops after ``max_iter`` passes or when the corrections have converged to
+    ``tol_rad`` (rad)."""
+    return estimate_prefitted(sensors, None, method, pole_pairs, direction, knots_per_rev,
+                              window, max_iter, tol_rad)
+
+
+def estimate_prefitted(sensors: Sequence[SensorEdges], prefits: Sequence[NominalFit | None] | None,
+                       method: str = "joint", pole_pairs: int = 1, direction: int | None = None,
+                       knots_per_rev: float = KNOTS_PER_REV, window: str = "rect",
+                       max_iter: int = 40, tol_rad: float = 1e-10) -> SignatureEstimate:
+    """Estimate every sensor's signature (rad per edge, table order) from one recording.
+
+    ``sensors``: each sensor's edge times and numbers (:class:`SensorEdges`); ``method``:
+    ``single`` (each sensor alone) or ``joint`` (all sensors together; needs ≥ 2 sensors with
+    one edge count); ``pole_pairs``: of the ring (orders that are its multiples are each
+    sensor's own in the joint method); ``direction``: +1 if the angle increased during the
+    recording, −1 if it decreased (:func:`calibration.angle.detect_direction`);
+    ``knots_per_rev``: spline knots per revolution of the speed fit; ``window``: taper of the
+    synchronous average over revolutions (``rect``: equal weights, or ``hann``).
+
+    :func:`estimate`, with the first speed fit of some sensors already made: ``prefits[k]``
+    is :func:`nominal_fit` of sensor k's very ``t`` and ``count`` with these
+    ``knots_per_rev`` (what the period check of the procedure computes), or None."""
     check_options(method, knots_per_rev, window)
     if not sensors:
         raise EstimationError("no sensors to calibrate")
@@ -916,10 +983,9 @@ def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: 
     names = [s.name for s in sensors]
     if len(set(names)) != len(names):
         raise EstimationError(f"sensor names must be unique, got {names}")
-    tracks = [_track(s, knots_per_rev) for s in sensors]
+    pre = list(prefits) if prefits is not None else [None] * len(sensors)
+    tracks = [_track(s, knots_per_rev, p) for s, p in zip(sensors, pre)]
     figures: dict = {}
-    for tr in tracks:
-        _spline_pass(tr)
     measured: list[float] | None = None
     revs_joint = None
     same_n = len({s.edges_per_rev for s in sensors}) == 1
