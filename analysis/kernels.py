@@ -254,3 +254,38 @@ def hann_band(x: np.ndarray, total: complex, j: int, out: np.ndarray) -> None:
         b = x[k % n] - (total if k % n == 0 else 0.0)
         c = x[(k + 1) % n] - (total if (k + 1) % n == 0 else 0.0)
         out[k % m] = 0.5 * b - 0.25 * (a + c)
+
+
+@numba.njit(cache=True, nogil=True)
+def phase_rows(s: np.ndarray, nfft: int, out: np.ndarray) -> None:
+    """out[c, t] = s[t]·exp(−2πi·c·t/nfft) for t < s.size, 0 beyond (out: (P, nfft/P)): the
+    P decimated-in-frequency inputs of the nfft-point DFT of s zero-padded, whose row-wise
+    DFTs are its bins c + P·r. The phases are rotated forward from an exact value every 64
+    samples (rounding stays at the 1e-15 level)."""
+    p, length = out.shape
+    m = s.size
+    for c in range(p):
+        ang = -2.0 * math.pi * c / nfft
+        step = complex(math.cos(ang), math.sin(ang))
+        for t0 in range(0, m, 64):
+            w = complex(math.cos(ang * t0), math.sin(ang * t0))
+            for t in range(t0, min(t0 + 64, m)):
+                out[c, t] = s[t] * w
+                w *= step
+        for t in range(m, length):
+            out[c, t] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def interleaved_power(x: np.ndarray, nfft: int, out: np.ndarray) -> None:
+    """|bin q|² in ascending order of frequency (rolled by nfft//2, as fftshift) from the rows
+    of :func:`phase_rows`' DFTs: bin q = c + P·r is x[c, r]."""
+    p, length = x.shape
+    h = nfft // 2
+    for c in range(p):
+        for r in range(length):
+            q = c + p * r + h
+            if q >= nfft:
+                q -= nfft
+            v = x[c, r]
+            out[q] = v.real * v.real + v.imag * v.imag

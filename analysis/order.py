@@ -544,7 +544,15 @@ def _spectrum(values: np.ndarray, samples_per_rev: int, pad: int, max_order: flo
     short = sfft.ifft(cut, overwrite_x=True)
     nfft = sfft.next_fast_len(m * pad)
     p = np.empty(nfft)
-    kernels.shifted_power(sfft.fft(short, nfft, overwrite_x=True), p)
+    # the zero-padded transform as ``rows`` transforms of nfft/rows points, the padding mostly
+    # left out (measured: half the time of the one long transform)
+    rows = next((r for r in (pad, 8, 4, 2) if 2 <= r and nfft % r == 0 and nfft // r >= m), 0)
+    if rows:
+        parts = np.empty((rows, nfft // rows), dtype=np.complex128)
+        kernels.phase_rows(short, nfft, parts)
+        kernels.interleaved_power(sfft.fft(parts, axis=-1, overwrite_x=True), nfft, p)
+    else:
+        kernels.shifted_power(sfft.fft(short, nfft, overwrite_x=True), p)
     # the bins in ascending order of frequency, as fftshift(fftfreq(nfft, n_revs/m))
     return (np.arange(nfft) - nfft // 2) * (1.0 / (nfft * (n_revs / m))), p
 

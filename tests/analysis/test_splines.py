@@ -239,3 +239,23 @@ def test_fault_order_spectrum_windowing_by_three_taps_equals_windowing_the_signa
     np.testing.assert_allclose(out[:j + 1], direct[:j + 1], rtol=0, atol=1e-12 * n)
     np.testing.assert_allclose(out[m - j:], direct[n - j:], rtol=0, atol=1e-12 * n)
     assert np.all(out[j + 1:m - j] == 0)
+
+
+@pytest.mark.parametrize("pad", [8, 3, 1])
+def test_fault_order_spectrum_equals_its_direct_formulation(pad):
+    from scipy import fft as sfft
+
+    from analysis.order import _spectrum
+    n, spr, max_order = 64 * 61, 64, 9.5
+    v = RNG.standard_normal(n) + 1j * RNG.standard_normal(n)
+    f, p = _spectrum(v, spr, pad, max_order)
+    # the direct way: window, DFT, cut to the band, back to a short signal, zero-pad
+    spec = np.fft.fft((v - v.mean()) * sps.get_window("hann", n))
+    j = min(int(np.ceil(max_order * n / spr)) + 4, (n - 1) // 2)
+    m = sfft.next_fast_len(2 * j + 1)
+    cut = np.zeros(m, dtype=complex)
+    cut[:j + 1], cut[m - j:] = spec[:j + 1], spec[n - j:]
+    nfft = sfft.next_fast_len(m * pad)
+    ref = np.fft.fftshift(np.abs(np.fft.fft(np.fft.ifft(cut), nfft)) ** 2)
+    np.testing.assert_allclose(f, np.fft.fftshift(np.fft.fftfreq(nfft, (n / spr) / m)), rtol=1e-12)
+    np.testing.assert_allclose(p, ref, rtol=0, atol=1e-12 * ref.max())
