@@ -229,34 +229,6 @@ def join_halves(e: np.ndarray, o: np.ndarray, n: int, lo: int, hi: int, out: np.
 
 
 @numba.njit(cache=True, nogil=True)
-def turning(th: np.ndarray) -> tuple[int, int]:
-    """The sense of a sampled angle (+1 when its steps add up ≥ 0, else −1) and the first
-    step i (th[i] → th[i+1]) that does not go that way (−1 when every step does)."""
-    total = 0.0
-    for i in range(th.size - 1):
-        total += th[i + 1] - th[i]
-    direction = 1 if total >= 0 else -1
-    for i in range(th.size - 1):
-        if not (th[i + 1] - th[i]) * direction > 0:
-            return direction, i
-    return direction, -1
-
-
-@numba.njit(cache=True, nogil=True)
-def hann_band(x: np.ndarray, total: complex, j: int, out: np.ndarray) -> None:
-    """Bins −j..j of the DFT of (v − mean v)·(½ − ½cos(2πt/n)) from the DFT ``x`` of v (n
-    points; ``total`` = Σv): W_k = ½X'_k − ¼(X'_(k−1) + X'_(k+1)), X' = X less ``total`` at
-    bin 0. Bins 0..j go to out[0..j], bins −j..−1 to out[m−j..m−1] (m = out.size)."""
-    n = x.size
-    m = out.size
-    for k in range(-j, j + 1):
-        a = x[(k - 1) % n] - (total if (k - 1) % n == 0 else 0.0)
-        b = x[k % n] - (total if k % n == 0 else 0.0)
-        c = x[(k + 1) % n] - (total if (k + 1) % n == 0 else 0.0)
-        out[k % m] = 0.5 * b - 0.25 * (a + c)
-
-
-@numba.njit(cache=True, nogil=True)
 def phase_rows(s: np.ndarray, nfft: int, out: np.ndarray) -> None:
     """out[c, t] = s[t]·exp(−2πi·c·t/nfft) for t < s.size, 0 beyond (out: (P, nfft/P)): the
     P decimated-in-frequency inputs of the nfft-point DFT of s zero-padded, whose row-wise

@@ -78,10 +78,12 @@ def angle_grid(t_ref: np.ndarray, theta_ref: np.ndarray, samples_per_rev: int,
     th = np.ascontiguousarray(theta_ref, dtype=float)
     if samples_per_rev < 4:
         raise SignalError(f"samples_per_rev must be >= 4, got {samples_per_rev}")
-    direction, i = kernels.turning(th)
+    d = np.diff(th)
+    direction = 1 if d.sum() >= 0 else -1
     if direction < 0:
         th = -th
-    if i >= 0:
+    if not np.all(d * direction > 0):
+        i = int(np.flatnonzero(d * direction <= 0)[0])
         raise SignalError(f"{name}: the reference angle is not monotone (it turns back at "
                           f"t = {t_ref[i + 1]:.6f} s); the shaft must keep turning one way")
     lo, hi = float(t_ref[0]), float(t_ref[-1])
@@ -539,8 +541,13 @@ def _spectrum(values: np.ndarray, samples_per_rev: int, pad: int, max_order: flo
         dft = sfft.fft(v)
     j = min(int(math.ceil(max_order * n_revs)) + 4, (n - 1) // 2)
     m = sfft.next_fast_len(2 * j + 1)
+    # bins −j−1..j+1 of the DFT of v − mean(v), then W_k = ½X_k − ¼(X_(k−1) + X_(k+1))
+    x = np.concatenate([dft[n - j - 1:], dft[:j + 2]])
+    x[j + 1] -= np.sum(v)
+    w = 0.5 * x[1:-1] - 0.25 * (x[:-2] + x[2:])
     cut = np.zeros(m, dtype=complex)
-    kernels.hann_band(dft, complex(np.sum(v)), j, cut)
+    cut[:j + 1] = w[j:]
+    cut[m - j:] = w[:j]
     short = sfft.ifft(cut, overwrite_x=True)
     nfft = sfft.next_fast_len(m * pad)
     p = np.empty(nfft)

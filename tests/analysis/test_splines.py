@@ -227,27 +227,13 @@ def test_probe_orbit_equals_the_least_squares_formulation():
     np.testing.assert_allclose(po.y, ref[1], rtol=0, atol=1e-18)
 
 
-@pytest.mark.parametrize("complex_", [True, False])
-def test_fault_order_spectrum_windowing_by_three_taps_equals_windowing_the_signal(complex_):
-    from analysis import kernels
-    n, j = 6000, 700
-    v = RNG.standard_normal(n) + (1j * RNG.standard_normal(n) if complex_ else 0) + 0.3
-    direct = np.fft.fft((v - v.mean()) * sps.get_window("hann", n))
-    out = np.zeros(2 * j + 11, dtype=complex)
-    kernels.hann_band(np.fft.fft(v), complex(np.sum(v)), j, out)
-    m = out.size
-    np.testing.assert_allclose(out[:j + 1], direct[:j + 1], rtol=0, atol=1e-12 * n)
-    np.testing.assert_allclose(out[m - j:], direct[n - j:], rtol=0, atol=1e-12 * n)
-    assert np.all(out[j + 1:m - j] == 0)
-
-
-@pytest.mark.parametrize("pad", [8, 3, 1])
-def test_fault_order_spectrum_equals_its_direct_formulation(pad):
+@pytest.mark.parametrize("pad, complex_", [(8, True), (3, True), (1, True), (8, False)])
+def test_fault_order_spectrum_equals_its_direct_formulation(pad, complex_):
     from scipy import fft as sfft
 
     from analysis.order import _spectrum
     n, spr, max_order = 64 * 61, 64, 9.5
-    v = RNG.standard_normal(n) + 1j * RNG.standard_normal(n)
+    v = RNG.standard_normal(n) + (1j * RNG.standard_normal(n) if complex_ else 0) + 0.3
     f, p = _spectrum(v, spr, pad, max_order)
     # the direct way: window, DFT, cut to the band, back to a short signal, zero-pad
     spec = np.fft.fft((v - v.mean()) * sps.get_window("hann", n))
