@@ -13,13 +13,17 @@ compared with ``/truth/signature`` after removing the mean and the once-per-revo
   against a straight line in time (the "difference from a linearly increasing angle" of the
   paper's Fig. 17a), and the ratio ``improvement_vs_baseline`` of its error to the joint one;
 * ``convergence``: the joint error and its stated uncertainty for the first 5 … all revolutions;
-* ``runtime_s`` (joint), ``runtime_single_s``, ``baseline_runtime_s`` for the whole recording,
-  and ``realtime_factor`` = recorded seconds / joint calibration seconds (one process);
+* ``runtime_s`` (joint), ``runtime_single_s``, ``baseline_runtime_s`` for the whole recording
+  (best of --repeat), ``realtime_factor`` = recorded seconds / joint calibration seconds (one
+  process); ``first_runtime_s``: the first joint estimate of the process (what one
+  ``orbitrig calibrate`` pays: the compiled kernels loaded from numba's cache);
+  ``apply_runtime_s``: the joint table applied to the healthy recording's edges
+  (``angles_from_edges``, best of --repeat);
 * ``physics``: the joint error on the physics model (examples/paper-study/bench.toml, the
   Timoshenko shaft on Hertz bearings) at 300 rpm, healthy and with the 2.8 mm × 20 µm
   inner-ring defect whose orbit is as large as the signature (``--no-physics`` skips it).
 
-    python bench/calibrate.py [--duration S] [--no-physics] [--json]
+    python bench/calibrate.py [--duration S] [--repeat K] [--no-physics] [--json]
 """
 
 from __future__ import annotations
@@ -35,9 +39,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from bench._common import parser, report  # noqa: E402
-from calibration.procedure import (EdgeArrays, compare_with_truth, estimate_from_edges,  # noqa: E402
-                                   signature_error)
+from bench._common import best_of, parser, report  # noqa: E402
+from calibration.procedure import (EdgeArrays, angles_from_edges, compare_with_truth,  # noqa: E402
+                                   estimate_from_edges, make_table, signature_error)
 from calibration.sequence import count_edges  # noqa: E402
 from fpga import words as W  # noqa: E402
 from sim.emulator import Emulation, generate_words  # noqa: E402
@@ -120,12 +124,19 @@ def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=10.0, help="emulated seconds (default 10)")
     p.add_argument("--no-physics", action="store_true", help="skip the physics-model recordings")
+    p.add_argument("--repeat", type=int, default=3, help="runs per timing, best kept (3)")
     args = p.parse_args()
     healthy = record(scenario("paper-bench-healthy.toml", args.duration))
     defect = record(scenario("paper-bench.toml", args.duration))
     rpm = 500.0
-    est, joint, t_joint = calibrate(healthy, "joint")
-    _, single, t_single = calibrate(healthy, "single")
+    est, joint, t_first = calibrate(healthy, "joint")
+    _, single, _ = calibrate(healthy, "single")
+    t_joint = best_of(lambda: calibrate(healthy, "joint"), args.repeat)
+    t_single = best_of(lambda: calibrate(healthy, "single"), args.repeat)
+    table = make_table(est, healthy["rig"])
+    t_apply = best_of(lambda: angles_from_edges(healthy["rig"], healthy["edges"],
+                                                healthy["start_tick"], healthy["clock_hz"],
+                                                table=table), args.repeat)
     _, joint_d, _ = calibrate(defect, "joint")
     _, single_d, _ = calibrate(defect, "single")
     base, t_base = baseline(healthy)
@@ -157,6 +168,7 @@ def main() -> None:
         "convergence": {"revolutions": conv_revs, "residual_rms_rad": conv_err,
                         "uncertainty_rms_rad": conv_unc},
         "runtime_s": t_joint, "runtime_single_s": t_single, "baseline_runtime_s": t_base,
+        "first_runtime_s": t_first, "apply_runtime_s": t_apply,
         "realtime_factor": args.duration / t_joint,
         "duration_s": args.duration, "revolutions": est.revolutions,
         "speed_fluctuation": FLUCTUATION,
@@ -185,7 +197,8 @@ def main() -> None:
         "  convergence (joint): " + ", ".join(
             f"{r} rev {e * u:.2f} (unc {s * u:.2f})" for r, e, s in zip(conv_revs, conv_err,
                                                                          conv_unc)),
-        f"  runtime: joint {t_joint:.2f} s, single {t_single:.2f} s, baseline {t_base:.3f} s "
+        f"  runtime: joint {t_joint:.3f} s (first of the process {t_first:.3f} s), single "
+        f"{t_single:.3f} s, baseline {t_base:.3f} s, table applied {t_apply:.3f} s "
         f"({fig['realtime_factor']:.1f}x real time, joint)",
     ]
     if "physics" in fig:

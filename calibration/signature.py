@@ -369,7 +369,7 @@ def _combine_single(tracks: Sequence[_Track], revs: _Revs) -> _Combined:
         N = tr.src.edges_per_rev
         f = _rfft(_matrix(tr.resid, rows, N))
         f[:, :2] = 0.0
-        c = _irfft(np.tensordot(w, f, axes=(0, 0)) / w.sum(), N)
+        c = _irfft(np.einsum("m,mn->n", w, f) / w.sum(), N)
         cs.append(c)
         pending.append((f, c, w, N))
     return cs, lambda: [_weighted_se(_irfft(f, N), c, w) for f, c, w, N in pending]

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from calibration.errors import EdgeDataError
-from calibration.sequence import count_edges
+from calibration.sequence import (GLITCH_FRACTION, JUMP_FACTOR, LocalPeriod, clean_edges,
+                                  count_edges, local_period)
 
 
 def _stream(n=5000, seed=3):
@@ -57,3 +58,45 @@ def test_non_increasing_ticks_are_refused():
     tick[100] = tick[99]
     with pytest.raises(EdgeDataError, match="edge 100"):
         count_edges(tick, level, seq)
+
+
+def _intervals(n, seed, kind):
+    """Edge intervals (ticks): steady with a signature-like wobble, with gaps, with glitches, or
+    a run-up (the period halving over the recording)."""
+    rng = np.random.default_rng(seed)
+    dt = (13000 * (1 + 0.04 * np.sin(np.arange(n) * 2 * np.pi / 48))
+          + rng.normal(0, 60, n)).astype(np.int64)
+    if kind == "gaps":
+        dt[rng.integers(0, n, n // 300)] *= rng.integers(2, 6, n // 300)
+    elif kind == "glitches":
+        dt[rng.integers(0, n, n // 200)] //= 25
+    elif kind == "run-up":
+        dt = (dt * np.linspace(2.0, 1.0, n)).astype(np.int64)
+    return dt
+
+
+@pytest.mark.parametrize("kind", ["steady", "gaps", "glitches", "run-up"])
+@pytest.mark.parametrize("n", [40, 700, 20000])
+def test_local_period_decisions_equal_the_running_median(kind, n):
+    """LocalPeriod decides threshold tests from running bounds and computes medians only where
+    they cannot decide: every decision and every value asked for equals local_period's."""
+    dt = _intervals(n, n, kind)
+    ref = local_period(dt)
+    lp = LocalPeriod(dt)
+    assert np.all(lp.lo <= ref) and np.all(ref <= lp.hi)
+    for factor in (JUMP_FACTOR, 1.5, GLITCH_FRACTION):
+        assert np.array_equal(lp.exceeds(dt, factor), dt > factor * ref)
+        assert np.array_equal(lp.below(dt, factor), dt < factor * ref)
+    # a value exactly at the threshold: the exact median decides
+    at = factor * ref
+    assert np.array_equal(lp.exceeds(at, factor), at > factor * ref)
+    i = np.random.default_rng(0).integers(0, n, 200)
+    assert np.array_equal(lp.at(i), ref[i])
+
+
+def test_the_period_measured_while_cleaning_is_the_one_counting_uses():
+    tick, level, seq = _stream(n=20000)
+    c = clean_edges(tick, level, seq)
+    assert c.period is not None and c.period.size == tick.size - 1
+    assert np.array_equal(count_edges(c.tick, c.level, c.seq, period=c.period).count,
+                          count_edges(c.tick, c.level, c.seq).count)
