@@ -14,7 +14,6 @@ Which signal feeds which figure (documented in docs/diagnosis.md):
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
