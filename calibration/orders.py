@@ -155,13 +155,17 @@ def revolution_scatter(raw, ramp, w):
         for i in range(n):
             zbar[k, i] = rbar[k, i] * ramp[k, i]
     C = np.zeros((n, K, K), np.complex128)
+    acc = np.empty(n, np.complex128)
     for k in range(K):
         for l in range(k, K):
             for i in range(n):
-                acc = 0j
-                for m in range(M):
-                    acc += w[m] * (raw[k, m, i] - rbar[k, i]) * np.conj(raw[l, m, i] - rbar[l, i])
-                v = acc * ramp[k, i] * np.conj(ramp[l, i]) / wsum
+                acc[i] = 0j
+            for m in range(M):              # orders innermost: contiguous in memory
+                wm = w[m]
+                for i in range(n):
+                    acc[i] += wm * (raw[k, m, i] - rbar[k, i]) * np.conj(raw[l, m, i] - rbar[l, i])
+            for i in range(n):
+                v = acc[i] * ramp[k, i] * np.conj(ramp[l, i]) / wsum
                 C[i, k, l] = v
                 C[i, l, k] = np.conj(v)
     return zbar, C

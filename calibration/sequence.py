@@ -211,6 +211,10 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
             np.add.at(marks, hi, -1)
             glitch[idx[np.cumsum(marks[:-1]) > 0]] = True
     n_glitch = int(np.count_nonzero(glitch))
+    if n_order == 0 and n_glitch == 0 and period is not None:
+        whole = _undamaged(t, dt0, period, level, seq)
+        if whole is not None:
+            return whole
     if n_glitch:
         keep &= ~glitch
     repaired = 0
@@ -274,6 +278,27 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
             repaired += int(np.count_nonzero(one))
     return CleanEdges(tk, out_level, out_seq, keep, n_pulses, n_order, repaired, n_after,
                       out_period)
+
+
+def _undamaged(t: np.ndarray, dt: np.ndarray, period: LocalPeriod, level: np.ndarray | None,
+               seq: np.ndarray | None) -> CleanEdges | None:
+    """The cleaning of a channel in time order without glitch pulses when nothing else is to
+    do either (the usual recording), else None: every sequence step is 1 (no lone damaged
+    number, no foreign edge) with no interval long enough for a dropout, and the levels
+    alternate throughout (no lone damaged level)."""
+    out_seq = None
+    if seq is not None:
+        sq = np.asarray(seq, dtype=np.int64) & (SEQ_MOD - 1)
+        if not bool(np.all(_step(sq[:-1], sq[1:]) == 1)) or \
+                bool(np.any(period.exceeds(dt, JUMP_FACTOR))):
+            return None
+        out_seq = sq
+    out_level = None
+    if level is not None:
+        out_level = np.array(level)
+        if not bool(np.all(out_level[1:] != out_level[:-1])):
+            return None
+    return CleanEdges(t.copy(), out_level, out_seq, np.ones(t.size, bool), 0, 0, 0, 0, period)
 
 
 def _regular_intervals(dt: np.ndarray, period: LocalPeriod | None) -> np.ndarray:

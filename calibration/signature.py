@@ -233,7 +233,10 @@ def once_per_rev(pos: np.ndarray, N: int) -> np.ndarray:
     N) of the revolution, (2, n): looked up in a table of the N angles (exact to the last bit,
     where the cosine of a large unwrapped angle carries its rounding)."""
     a = TWO_PI * np.arange(N) / N
-    return np.stack([np.cos(a)[pos], np.sin(a)[pos]])
+    out = np.empty((2, np.size(pos)))
+    np.take(np.cos(a), pos, out=out[0])
+    np.take(np.sin(a), pos, out=out[1])
+    return out
 
 
 def _rev_rows(count: np.ndarray, N: int, shift: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -428,14 +431,17 @@ def _eval_near_grid(spec: np.ndarray, delta: np.ndarray, N: int) -> np.ndarray:
 _ROWS = 6
 
 
-def _to_uniform_rows(c: np.ndarray, iterations: int) -> np.ndarray:
+def _to_uniform_rows(c: np.ndarray, iterations: int, start: np.ndarray | None = None
+                     ) -> np.ndarray:
     """:func:`to_uniform` of every row of c (R, N); each row iterates until its own step is
-    below 1e-14 rad, as it would alone."""
+    below 1e-14 rad, as it would alone. ``start``: a first guess (R, N), e.g. the solution for
+    nearly the same c (the fixed point is the same; fewer steps reach it)."""
     if c.shape[0] > _ROWS:
-        return np.concatenate([_to_uniform_rows(c[i:i + _ROWS], iterations)
+        return np.concatenate([_to_uniform_rows(c[i:i + _ROWS], iterations,
+                                                None if start is None else start[i:i + _ROWS])
                                for i in range(0, c.shape[0], _ROWS)])
     N = c.shape[-1]
-    h = c.copy()
+    h = c.copy() if start is None else start.copy()
     act = np.arange(c.shape[0])
     for _ in range(iterations):
         step = c[act] - _eval_near_grid(_rfft(h[act]), c[act], N)
@@ -460,15 +466,18 @@ def to_uniform(c: np.ndarray, iterations: int = 12) -> np.ndarray:
     return _to_uniform_rows(np.atleast_2d(c), iterations).reshape(c.shape)
 
 
-def _from_uniform_rows(h: np.ndarray, iterations: int) -> np.ndarray:
-    """:func:`from_uniform` of every row of h (R, N), each row converging on its own."""
+def _from_uniform_rows(h: np.ndarray, iterations: int, start: np.ndarray | None = None
+                       ) -> np.ndarray:
+    """:func:`from_uniform` of every row of h (R, N), each row converging on its own
+    (``start``: a first guess, as for :func:`_to_uniform_rows`)."""
     if h.shape[0] > _ROWS:
-        return np.concatenate([_from_uniform_rows(h[i:i + _ROWS], iterations)
+        return np.concatenate([_from_uniform_rows(h[i:i + _ROWS], iterations,
+                                                  None if start is None else start[i:i + _ROWS])
                                for i in range(0, h.shape[0], _ROWS)])
     N = h.shape[-1]
     spec = _rfft(h)
     dspec = 1j * np.arange(spec.shape[-1]) * spec
-    c = h.copy()
+    c = h.copy() if start is None else start.copy()
     act = np.arange(h.shape[0])
     for _ in range(iterations):
         ca = c[act]
@@ -540,7 +549,16 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
         once = np.real(amp[..., None] * np.exp(1j * grid))
         target = means + once
         flat = target.reshape(-1, N)
-        d = (_to_uniform_rows(flat, 12) - flat).reshape(target.shape)
+        # the last pass resampled nearly the same targets (the backfitting moves them less
+        # each pass): its solution, moved by the change of target, starts the iteration
+        prev = state.get("uniform")
+        start = None
+        if prev is not None and prev[0].shape == flat.shape:
+            start = prev[1] + (flat - prev[0])
+        h = _to_uniform_rows(flat, 12, start)
+        if flat.shape[0] == K:
+            state["uniform"] = (flat, h)
+        d = (h - flat).reshape(target.shape)
         return _rfft(d[..., rows_k, to_common]) * ramp
 
     m_eff = wsum ** 2 / np.sum(w ** 2)
@@ -694,7 +712,11 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
     # common position p = (count + shift) mod N -> own edge order; then from the uniform grid
     # back to the edges (with the ring's order-1 term in the positions)
     h_own = h_common[rows_k, to_own] + np.real((a1 * own1)[:, None] * np.exp(1j * grid))
-    c_own = remove_low_orders(_from_uniform_rows(h_own, 8))
+    prev = state.get("edges")
+    start = prev[1] + (h_own - prev[0]) if prev is not None else None
+    c_raw = _from_uniform_rows(h_own, 8, start)
+    state["edges"] = (h_own, c_raw)
+    c_own = remove_low_orders(c_raw)
 
     def uncertainties() -> list[np.ndarray]:
         """Per sensor, the standard error of each edge's estimate from the per-revolution
@@ -839,6 +861,21 @@ class PeriodCheck:
         return self.pole_period > 0 and self.pole_period % self.period == 0
 
 
+@functools.lru_cache(maxsize=4)
+def _lag_table(n: int, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The candidate periods lo..hi, and for each of their multiples j·P (j = 1 .. with a whole
+    stretch of overlap in n samples) its period's index and the lag (read-only; the sensors
+    of one recording share it)."""
+    periods = np.arange(lo, hi + 1)
+    multiples = n // periods - 1
+    which = np.repeat(np.arange(periods.size), multiples)
+    j = np.arange(which.size) - np.repeat(np.cumsum(multiples) - multiples, multiples) + 1
+    lags = j * periods[which]
+    for a in (periods, which, lags):
+        a.setflags(write=False)
+    return periods, which, lags
+
+
 def revolution_period(resid: np.ndarray, expected: int, pole_pairs: int = 0) -> PeriodCheck:
     """The revolution period in edges of one contiguous run's per-edge residual (rad).
 
@@ -879,11 +916,7 @@ def revolution_period(resid: np.ndarray, expected: int, pole_pairs: int = 0) -> 
     e = np.concatenate(([0.0], np.cumsum(r * r)))
     lag = np.arange(n)
     norm = np.sqrt(np.maximum(e[n - lag] * (e[n] - e[lag]), 0.0))   # energies of the overlaps
-    periods = np.arange(lo, hi + 1)
-    multiples = n // periods - 1                  # j = 1 .. with a whole stretch of overlap
-    which = np.repeat(np.arange(periods.size), multiples)
-    j = np.arange(which.size) - np.repeat(np.cumsum(multiples) - multiples, multiples) + 1
-    lags = j * periods[which]
+    periods, which, lags = _lag_table(n, lo, hi)
     rho = np.bincount(which, ac[lags], periods.size) / np.maximum(
         np.bincount(which, norm[lags], periods.size), 1e-300)
     i = int(np.argmax(rho))
