@@ -15,8 +15,8 @@ import numpy as np
 from calibration.angle import SensorAngles, binned_pattern, edge_times, resynchronise, sensor_angles
 from calibration.errors import EstimationError, TableMismatchError
 from calibration.sequence import CleanEdges, EdgeCount, LocalPeriod, clean_edges, count_edges
-from calibration.signature import (KNOTS_PER_REV, NominalFit, PeriodCheck, SensorEdges,  # noqa: F401
-                                   SignatureEstimate, check_options, estimate,
+from calibration.signature import (KNOTS_PER_REV, NominalFit, PeriodCheck,  # noqa: F401
+                                   SensorEdges, SignatureEstimate, check_options, estimate,
                                    estimate_prefitted, fft_friendly_length, nominal_fit,
                                    remove_low_orders, revolution_period)
 from calibration.table import CalibrationTable, SensorTable, check_rig

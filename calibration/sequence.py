@@ -335,7 +335,7 @@ class LocalPeriod:
     that cost as much as the rest of the edge numbering, is computed only for the intervals
     left (near a gap or a glitch) and where its value is asked for (:meth:`at`)."""
 
-    #: a shorter channel gets its medians all at once (scipy's rank filter)
+    #: a shorter channel (or an even window) gets its medians all at once (scipy's filter)
     FULL_BELOW = 512
 
     def __init__(self, dt: np.ndarray, window: int = 63) -> None:
@@ -344,7 +344,7 @@ class LocalPeriod:
         self.size = dt.size
         self.window = window
         self.full: np.ndarray | None = None
-        if dt.size < max(self.FULL_BELOW, 2 * window):
+        if dt.size < max(self.FULL_BELOW, 2 * window) or window % 2 == 0:
             self.full = local_period(dt, window)
             self.lo = self.hi = self.full
             return

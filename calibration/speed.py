@@ -2,9 +2,9 @@
 
 A least-squares cubic B-spline on uniform knots in time, with a tiny second-difference penalty
 on the coefficients (a P-spline) so that knot intervals without edges (a gap in the recording)
-stay well posed. The normal equations are banded (bandwidth 4); one compiled pass over the
-samples assembles them (with the extra regressors' blocks) and they are solved with a banded
-Cholesky factorisation: O(n) in the number of edges.
+stay well posed. The normal equations are banded (bandwidth 4); compiled passes over the
+samples, knot interval by knot interval, assemble them (with the extra regressors' blocks) and
+they are solved with a banded Cholesky factorisation: O(n) in the number of edges.
 
 Why a spline in time with a few knots per revolution: the signature is periodic in angle at
 orders ≥ 1 (cycles per revolution) while inertia keeps speed fluctuations well below one order;
