@@ -4,14 +4,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import sys
 import time
 from collections.abc import Callable
 
-from threadpoolctl import threadpool_limits
+# as the orbitrig command does (host/cli/__init__.py): one BLAS thread, set before numpy loads
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-# as the orbitrig command does (host/cli/__init__.py): BLAS on small matrices, one thread
+import numpy  # noqa: E402,F401
+import scipy.linalg  # noqa: E402,F401
+from threadpoolctl import threadpool_limits  # noqa: E402
+
+# and for a bench that loaded numpy before importing this module
 threadpool_limits(limits=1, user_api="blas")
 
 

@@ -14,7 +14,15 @@ import pkgutil
 import sys
 from importlib.metadata import entry_points
 
-from threadpoolctl import threadpool_limits
+# One BLAS thread, set before numpy is first imported (a limit set later through threadpoolctl
+# reaches only the libraries already loaded): BLAS is not on orbitrig's hot paths (measured:
+# bench/analyze.py takes the same time with one or two OpenBLAS threads), and parallel work is
+# done by our own threads and Dask workers, which inherit this and so do not oversubscribe the
+# cores. An operator's own setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from threadpoolctl import threadpool_limits  # noqa: E402
 
 from fpga.errors import OrbitrigError
 
@@ -34,11 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``orbitrig`` console script."""
-    # The numerics call BLAS on small matrices, where a multi-threaded BLAS only adds
-    # contention (measured: signature estimation 0.81 s with OpenBLAS threads, 0.47 s with one,
-    # on a 2-core machine); parallel work is done by our own threads and Dask workers.
-    threadpool_limits(limits=1, user_api="blas")
     parser = build_parser()
+    # called in-process (tests, notebooks) numpy may be loaded already: limit what is loaded
+    threadpool_limits(limits=1, user_api="blas")
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
