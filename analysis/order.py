@@ -265,8 +265,15 @@ SPLIT_FFT_MIN = 1 << 17
 
 def _split_fft(n: int) -> bool:
     """Whether an n-point transform is done as two halves on two threads (see
-    :func:`_low_bins_xy`)."""
-    return n % 2 == 0 and n >= SPLIT_FFT_MIN and (os.cpu_count() or 1) >= 2
+    :func:`_low_bins_xy`): not where the process may use one CPU only, nor where
+    ``OMP_NUM_THREADS=1`` asks numerical libraries for one thread (Dask campaign workers, whose
+    parallelism is the workers themselves)."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:          # no affinity call on this platform
+        cpus = os.cpu_count() or 1
+    return (n % 2 == 0 and n >= SPLIT_FFT_MIN and cpus >= 2
+            and os.environ.get("OMP_NUM_THREADS", "").strip() != "1")
 
 
 def _low_bins(flat: np.ndarray, lo: int, hi: int) -> np.ndarray:

@@ -192,9 +192,15 @@ def test_pca_ellipse_equals_the_numpy_formulation():
     assert pca_ellipse(zc.real, zc.imag).lambda_max == pytest.approx(w[1], rel=1e-12)
 
 
-def test_long_anti_alias_joins_the_half_transforms_to_the_full_one():
-    from analysis.order import SPLIT_FFT_MIN
+@pytest.mark.parametrize("omp", [None, "1"])
+def test_long_anti_alias_joins_the_half_transforms_to_the_full_one(monkeypatch, omp):
+    from analysis.order import SPLIT_FFT_MIN, _split_fft
     n = SPLIT_FFT_MIN + 2
+    if omp is None:
+        monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("OMP_NUM_THREADS", omp)
+        assert not _split_fft(n)        # one thread asked for: one transform
     fs = 50e3
     t = np.arange(n) / fs
     x = np.cumsum(RNG.standard_normal(n)) * 1e-9
