@@ -13,9 +13,10 @@ host path (fast pacing) into a temporary folder; then, best of --repeat runs eac
 * ``diagnose``: order domain, fault order, cage average, indicators (angle sensors and probes,
   automatic probe notch).
 
-``real_time_factor`` = recording duration / (apply + orbit + probes + diagnose): the
-per-recording chain with a calibration table, as on the rig. ``real_time_factor_self_calibrated``
-adds ``estimate`` (``orbitrig diagnose`` without ``--calibration``). Target: ≥ 50×.
+``real_time_factor`` = recording duration / (estimate + apply + orbit + probes + diagnose):
+the whole chain, calibrate + orbit + diagnose, as ``orbitrig diagnose`` runs it without
+``--calibration``. Target: ≥ 50×. ``real_time_factor_with_table`` leaves the estimate out:
+the per-recording chain on a rig whose encoder has a table already.
 
     python bench/analyze.py [--duration S] [--repeat K] [--json]
 """
@@ -93,8 +94,8 @@ def main() -> None:
     cpu_chain = time.process_time() - cpu0
     fig = {
         "recording_s": dur,
-        "real_time_factor": dur / chain,
-        "real_time_factor_self_calibrated": dur / (chain + t_est),
+        "real_time_factor": dur / (chain + t_est),
+        "real_time_factor_with_table": dur / chain,
         "chain_s": chain,
         "chain_cpu_s": cpu_chain,
         "stages_s": {"read": t_read, "estimate": t_est, "apply": t_apply, "orbit": t_orbit,
@@ -112,10 +113,11 @@ def main() -> None:
              f"{args.repeat}; baseline = reading it from HDF5: {1e3 * t_read:.1f} ms",
              *(f"  {k:9s} {1e3 * v:8.1f} ms  ({v / t_read:6.2f} × read)" for k, v in st.items()
                if k != "read"),
-             f"  chain with a table (apply+orbit+probes+diagnose): {1e3 * chain:.1f} ms -> "
-             f"{fig['real_time_factor']:.1f}× real time (target >= 50×)",
-             f"  with the signature estimated from the recording too: "
-             f"{fig['real_time_factor_self_calibrated']:.1f}× real time",
+             f"  calibrate + orbit + diagnose (estimate+apply+orbit+probes+diagnose): "
+             f"{1e3 * (chain + t_est):.1f} ms -> {fig['real_time_factor']:.1f}× real time "
+             f"(target >= 50×)",
+             f"  with a table already made (apply+orbit+probes+diagnose): {1e3 * chain:.1f} ms "
+             f"-> {fig['real_time_factor_with_table']:.1f}× real time",
              f"  (load average {fig['load_average_1min']:.1f} on {os.cpu_count()} cores; peak RSS "
              f"{fig['peak_rss_mb']:.0f} MiB)"]
     report(fig, args.json, lines)
