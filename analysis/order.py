@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy import fft as sfft
-from scipy import signal as sps
 from scipy.interpolate import CubicSpline
 
 from analysis import kernels
@@ -573,8 +572,9 @@ def _spectrum(values: np.ndarray, samples_per_rev: int, pad: int, max_order: flo
 
 @functools.lru_cache(maxsize=8)
 def _periodic_hann(n: int) -> tuple[np.ndarray, float]:
-    """The Welch window (scipy's periodic Hann of n points) and its sum of squares."""
-    w = sps.get_window("hann", n)
+    """The Welch window (the periodic Hann of n points, as scipy's ``get_window("hann", n)``)
+    and its sum of squares. Computed here: importing scipy.signal costs every command 0.45 s."""
+    w = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(n) / n) if n > 1 else np.ones(n)
     w.flags.writeable = False
     return w, float(np.sum(w * w))
 
