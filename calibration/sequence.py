@@ -318,12 +318,15 @@ def _step(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def local_period(dt: np.ndarray, window: int = 63) -> np.ndarray:
     """Typical edge interval around each interval (ticks): running median of the mean of two
-    neighbouring intervals, so an unequal duty cycle of channel A does not bias it."""
+    neighbouring intervals, so an unequal duty cycle of channel A does not bias it. Near the
+    ends the window is mirrored into the channel (not padded with the end value: damaged
+    intervals at the very end would otherwise fill the window and make the intervals before
+    them look like glitches)."""
     if dt.size < 2:
         return dt.astype(np.float64)
     pair = 0.5 * (dt[1:] + dt[:-1]).astype(np.float64)
     pair = np.append(pair, pair[-1])
-    return median_filter(pair, size=min(window, pair.size), mode="nearest")
+    return median_filter(pair, size=min(window, pair.size), mode="mirror")
 
 
 class LocalPeriod:
@@ -359,7 +362,7 @@ class LocalPeriod:
         if self.full is not None:
             return self.full[i]
         h = self.window // 2
-        rows = np.clip(i[:, None] + np.arange(-h, h + 1)[None, :], 0, self.size - 1)
+        rows = _mirrored(i[:, None] + np.arange(-h, h + 1)[None, :], self.size)
         return np.partition(self.pair[rows], h, axis=1)[:, h] if i.size else np.zeros(0)
 
     def exceeds(self, x: np.ndarray, factor: float) -> np.ndarray:
@@ -379,15 +382,23 @@ class LocalPeriod:
         return out
 
 
+def _mirrored(j: np.ndarray, n: int) -> np.ndarray:
+    """Indices j of a sequence of n (≥ 2) mirrored into 0 … n−1 as scipy's "mirror" mode
+    does (d c b | a b c d | c b a), for |overshoot| < n."""
+    j = np.abs(j)
+    return np.where(j > n - 1, 2 * (n - 1) - j, j)
+
+
 def _window_bounds(x: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds of x over a window centred on each sample (edge samples
-    repeated beyond the ends): the extremes of the blocks of ``window // 2 + 1`` samples that
-    cover it (the window's own extremes or wider ones)."""
+    """Lower and upper bounds of x over a window centred on each sample (mirrored beyond the
+    ends, as :func:`local_period`): the extremes of the blocks of ``window // 2 + 1`` samples
+    that cover it (the window's own extremes or wider ones)."""
     h = window // 2
     b = h + 1
     n = x.size
-    # padded like the median filter's "nearest" mode, then cut in blocks of b samples
-    padded = np.concatenate((np.full(h, x[0]), x, np.full(h + (-(n + 2 * h)) % b, x[-1])))
+    # padded like the median filter's "mirror" mode, then cut in blocks of b samples
+    tail = h + (-(n + 2 * h)) % b
+    padded = x[_mirrored(np.arange(-h, n + tail), n)]
     blocks = padded.reshape(-1, b)
     bmin = np.append(blocks.min(axis=1), [np.inf, np.inf])
     bmax = np.append(blocks.max(axis=1), [-np.inf, -np.inf])

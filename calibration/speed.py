@@ -123,6 +123,32 @@ def _locate(t, t0, h, n_int):
     return s, starts
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _b6(x):
+    """6 × the four uniform cubic B-spline values at the fraction x of an interval."""
+    x2 = x * x
+    x3 = x2 * x
+    r = 1.0 - x
+    return r * r * r, 3.0 * x3 - 6.0 * x2 + 4.0, -3.0 * x3 + 3.0 * x2 + 3.0 * x + 1.0, x3
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
+def _bt_sums(s, starts, v, out, col):
+    """out[:, col] += Bᵀv: the basis-weighted sums of v over each knot interval."""
+    for j in range(starts.size - 1):
+        a0 = a1 = a2 = a3 = 0.0
+        for i in range(starts[j], starts[j + 1]):
+            b0, b1, b2, b3 = _b6(s[i])
+            a0 += v[i] * b0
+            a1 += v[i] * b1
+            a2 += v[i] * b2
+            a3 += v[i] * b3
+        out[j, col] += a0 * (1.0 / 6.0)
+        out[j + 1, col] += a1 * (1.0 / 6.0)
+        out[j + 2, col] += a2 * (1.0 / 6.0)
+        out[j + 3, col] += a3 * (1.0 / 6.0)
+
+
 @numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
 def _gram(s, starts, w, X):
     """The banded BᵀWB (upper form for solveh_banded: ab[3 − d, j + d] = A[j, j + d]),
@@ -135,14 +161,7 @@ def _gram(s, starts, w, X):
         # A[j + p, j + r] (r ≥ p) of this interval: a<p><r>
         a00 = a01 = a02 = a03 = a11 = a12 = a13 = a22 = a23 = a33 = 0.0
         for i in range(starts[j], starts[j + 1]):
-            x = s[i]
-            x2 = x * x
-            x3 = x2 * x
-            r = 1.0 - x
-            b0 = r * r * r
-            b1 = 3.0 * x3 - 6.0 * x2 + 4.0
-            b2 = -3.0 * x3 + 3.0 * x2 + 3.0 * x + 1.0
-            b3 = x3
+            b0, b1, b2, b3 = _b6(s[i])
             w0 = w[i] * b0
             w1 = w[i] * b1
             w2 = w[i] * b2
@@ -172,23 +191,11 @@ def _gram(s, starts, w, X):
             ab[d, m] *= 1.0 / 36.0
     btx = np.zeros((n_coef, q))
     xtx = np.zeros((q, q))
+    wx = np.empty(s.size)
     for c in range(q):
-        for j in range(n_int):
-            a0 = a1 = a2 = a3 = 0.0
-            for i in range(starts[j], starts[j + 1]):
-                x = s[i]
-                x2 = x * x
-                x3 = x2 * x
-                r = 1.0 - x
-                wx = w[i] * X[c, i]
-                a0 += wx * (r * r * r)
-                a1 += wx * (3.0 * x3 - 6.0 * x2 + 4.0)
-                a2 += wx * (-3.0 * x3 + 3.0 * x2 + 3.0 * x + 1.0)
-                a3 += wx * x3
-            btx[j, c] += a0 * (1.0 / 6.0)
-            btx[j + 1, c] += a1 * (1.0 / 6.0)
-            btx[j + 2, c] += a2 * (1.0 / 6.0)
-            btx[j + 3, c] += a3 * (1.0 / 6.0)
+        for i in range(s.size):
+            wx[i] = w[i] * X[c, i]
+        _bt_sums(s, starts, wx, btx, c)
         for a in range(c + 1):
             acc = 0.0
             for i in range(s.size):
@@ -222,30 +229,18 @@ def _fit_sums(t, s, starts, y, w, X):
     intercept = ym - slope * tm
     q = X.shape[0]
     n_int = starts.size - 1
-    rhs = np.zeros(n_int + 3)
+    rhs = np.zeros((n_int + 3, 1))
     xtr = np.zeros(q)
-    for j in range(n_int):
-        a0 = a1 = a2 = a3 = 0.0
-        for i in range(starts[j], starts[j + 1]):
-            x = s[i]
-            x2 = x * x
-            x3 = x2 * x
-            r = 1.0 - x
-            wr = w[i] * (y[i] - (slope * (t[i] - t0) + intercept))
-            a0 += wr * (r * r * r)
-            a1 += wr * (3.0 * x3 - 6.0 * x2 + 4.0)
-            a2 += wr * (-3.0 * x3 + 3.0 * x2 + 3.0 * x + 1.0)
-            a3 += wr * x3
-        rhs[j] += a0 * (1.0 / 6.0)
-        rhs[j + 1] += a1 * (1.0 / 6.0)
-        rhs[j + 2] += a2 * (1.0 / 6.0)
-        rhs[j + 3] += a3 * (1.0 / 6.0)
+    wr = np.empty(t.size)
+    for i in range(t.size):
+        wr[i] = w[i] * (y[i] - (slope * (t[i] - t0) + intercept))
+    _bt_sums(s, starts, wr, rhs, 0)
     for c in range(q):
         acc = 0.0
         for i in range(t.size):
-            acc += w[i] * (y[i] - (slope * (t[i] - t0) + intercept)) * X[c, i]
+            acc += wr[i] * X[c, i]
         xtr[c] = acc
-    return slope, intercept, rhs, xtr
+    return slope, intercept, rhs[:, 0].copy(), xtr
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
@@ -259,12 +254,8 @@ def _residual(t, s, starts, coef, slope, intercept, base):
         c2 = coef[j + 2]
         c3 = coef[j + 3]
         for i in range(starts[j], starts[j + 1]):
-            x = s[i]
-            x2 = x * x
-            x3 = x2 * x
-            r = 1.0 - x
-            v = r * r * r * c0 + (3.0 * x3 - 6.0 * x2 + 4.0) * c1 \
-                + (-3.0 * x3 + 3.0 * x2 + 3.0 * x + 1.0) * c2 + x3 * c3
+            b0, b1, b2, b3 = _b6(s[i])
+            v = b0 * c0 + b1 * c1 + b2 * c2 + b3 * c3
             out[i] = v * (1.0 / 6.0) + slope * (t[i] - t0) + intercept - base[i]
     return out
 

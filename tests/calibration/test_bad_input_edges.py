@@ -51,10 +51,13 @@ def test_damaged_edges_are_cleaned_and_numbered_or_refused(seed, n, damage):
     assert np.all(np.diff(c.tick) > 0)
     assert c.tick.size == c.level.size == c.seq.size == int(c.keep.sum())
     assert np.all((c.seq >= 0) & (c.seq < SEQ_MOD))
+    # real edges away from the damage survive where the damage is sparse (at most one field
+    # in ten edges): a run of damaged timestamps that outnumbers the real edges around it
+    # (possible in a 20-edge channel) can win the time-order choice, as it would by any rule
     hit = {pos % n for pos, _, _ in damage}
     near = hit | {h + 1 for h in hit} | {h - 1 for h in hit}
     untouched = np.setdiff1d(np.arange(n), sorted(near))
-    if untouched.size:        # real edges away from the damage survive
+    if untouched.size and len(damage) <= n // 10:
         assert np.isin(tick[untouched], c.tick).mean() > 0.9
     try:
         ec = count_edges(c.tick, c.level, c.seq)
