@@ -99,6 +99,19 @@ def _weights(x: float, b: int) -> tuple[float, float, float, float]:
     return w0, w1, 1.0 - w0 - w1 - w3, w3
 
 
+@numba.njit(cache=True, nogil=True, inline="always", fastmath={"contract"})
+def _taps(x: float, n: int) -> tuple[float, float, float, float, int, int, int, int]:
+    """The four weights and (mirrored) coefficient indices of the spline at the finite
+    fractional index x into n coefficients."""
+    if x >= 1.0 and x < n - 2.0:                 # all four taps inside
+        b = int(x)
+        w0, w1, w2, w3 = _weights(x, b)
+        return w0, w1, w2, w3, b - 1, b, b + 1, b + 2
+    b = int(math.floor(x))
+    w0, w1, w2, w3 = _weights(x, b)
+    return w0, w1, w2, w3, _mirror(b - 1, n), _mirror(b, n), _mirror(b + 1, n), _mirror(b + 2, n)
+
+
 @numba.njit(cache=True, nogil=True, fastmath={"contract"})
 def _evaluate(coef: np.ndarray, pos: np.ndarray, offset: float, out: np.ndarray) -> None:
     """The cubic B-splines with coefficients in the columns of ``coef`` (n, k) at fractional
@@ -107,18 +120,11 @@ def _evaluate(coef: np.ndarray, pos: np.ndarray, offset: float, out: np.ndarray)
     n, k = coef.shape
     for p in range(pos.size):
         x = pos[p] + offset
-        if x >= 1.0 and x < n - 2.0:             # all four taps inside (False for NaN)
-            b = int(x)
-            w0, w1, w2, w3 = _weights(x, b)
-            i0, i1, i2, i3 = b - 1, b, b + 1, b + 2
-        elif math.isfinite(x):
-            b = int(math.floor(x))
-            w0, w1, w2, w3 = _weights(x, b)
-            i0, i1, i2, i3 = _mirror(b - 1, n), _mirror(b, n), _mirror(b + 1, n), _mirror(b + 2, n)
-        else:
+        if not math.isfinite(x):
             for j in range(k):
                 out[p, j] = math.nan
             continue
+        w0, w1, w2, w3, i0, i1, i2, i3 = _taps(x, n)
         if k == 1:
             out[p, 0] = w0 * coef[i0, 0] + w1 * coef[i1, 0] + w2 * coef[i2, 0] + w3 * coef[i3, 0]
         elif k == 2:
@@ -146,19 +152,11 @@ def _newton_steps(coef: np.ndarray, offset: float, th: np.ndarray, t0: float, dt
             tj = t[j]
             pos = (tj - t0) * inv_dt
             x = pos + offset
-            if x >= 1.0 and x < n - 2.0:
-                b = int(x)
-                w0, w1, w2, w3 = _weights(x, b)
-                value = (w0 * coef[b - 1, 0] + w1 * coef[b, 0] + w2 * coef[b + 1, 0]
-                         + w3 * coef[b + 2, 0])
-            elif math.isfinite(x):
-                b = int(math.floor(x))
-                w0, w1, w2, w3 = _weights(x, b)
-                value = (w0 * coef[_mirror(b - 1, n), 0] + w1 * coef[_mirror(b, n), 0]
-                         + w2 * coef[_mirror(b + 1, n), 0] + w3 * coef[_mirror(b + 2, n), 0])
-            else:
+            if not math.isfinite(x):
                 t[j] = math.nan
                 continue
+            w0, w1, w2, w3, i0, i1, i2, i3 = _taps(x, n)
+            value = w0 * coef[i0, 0] + w1 * coef[i1, 0] + w2 * coef[i2, 0] + w3 * coef[i3, 0]
             i = min(max(int(pos), 0), last)
             t[j] = tj - (value - targets[j]) * dt / (th[i + 1] - th[i])
 
@@ -173,19 +171,11 @@ def _period_mean(coef: np.ndarray, offset: float, step: float, n_per: int, m: in
     for r in range(n_per):
         for c in range(m):
             x = (r * m + c) * step + offset
-            if x >= 1.0 and x < n - 2.0:
-                b = int(x)
-                w0, w1, w2, w3 = _weights(x, b)
-                i0, i1, i2, i3 = b - 1, b, b + 1, b + 2
-            elif math.isfinite(x):
-                b = int(math.floor(x))
-                w0, w1, w2, w3 = _weights(x, b)
-                i0, i1, i2, i3 = (_mirror(b - 1, n), _mirror(b, n), _mirror(b + 1, n),
-                                  _mirror(b + 2, n))
-            else:
+            if not math.isfinite(x):
                 for j in range(k):
                     out[c, j] = math.nan
                 continue
+            w0, w1, w2, w3, i0, i1, i2, i3 = _taps(x, n)
             for j in range(k):
                 out[c, j] += (w0 * coef[i0, j] + w1 * coef[i1, j] + w2 * coef[i2, j]
                               + w3 * coef[i3, j])
