@@ -988,19 +988,10 @@ def estimate_prefitted(sensors: Sequence[SensorEdges], prefits: Sequence[Nominal
                        method: str = "joint", pole_pairs: int = 1, direction: int | None = None,
                        knots_per_rev: float = KNOTS_PER_REV, window: str = "rect",
                        max_iter: int = 40, tol_rad: float = 1e-10) -> SignatureEstimate:
-    """Estimate every sensor's signature (rad per edge, table order) from one recording.
-
-    ``sensors``: each sensor's edge times and numbers (:class:`SensorEdges`); ``method``:
-    ``single`` (each sensor alone) or ``joint`` (all sensors together; needs ≥ 2 sensors with
-    one edge count); ``pole_pairs``: of the ring (orders that are its multiples are each
-    sensor's own in the joint method); ``direction``: +1 if the angle increased during the
-    recording, −1 if it decreased (:func:`calibration.angle.detect_direction`);
-    ``knots_per_rev``: spline knots per revolution of the speed fit; ``window``: taper of the
-    synchronous average over revolutions (``rect``: equal weights, or ``hann``).
-
-    :func:`estimate`, with the first speed fit of some sensors already made: ``prefits[k]``
-    is :func:`nominal_fit` of sensor k's very ``t`` and ``count`` with these
-    ``knots_per_rev`` (what the period check of the procedure computes), or None."""
+    """Estimate every sensor's signature (rad per edge, table order) from one recording, as
+    :func:`estimate` (the same arguments), with the first speed fit of some sensors already
+    made: ``prefits[k]`` is :func:`nominal_fit` of sensor k's very ``t`` and ``count`` with
+    these ``knots_per_rev`` (what the period check of the procedure computes), or None."""
     check_options(method, knots_per_rev, window)
     if not sensors:
         raise EstimationError("no sensors to calibrate")
