@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 # as the orbitrig command does (host/cli/__init__.py): one BLAS thread, set before numpy loads
 for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -54,3 +56,28 @@ def report(figures: dict, as_json: bool, lines: list[str]) -> None:
     if as_json:
         print(json.dumps(figures))
     sys.stdout.flush()
+
+
+#: the paper's bench as a scenario, and its word rate (3 sensors × 768 edges/rev at 500 rpm +
+#: 2 probes at 50 kHz): 119 200 words/s
+SCENARIO = Path(__file__).resolve().parents[1] / "examples" / "paper-bench.toml"
+PAPER_RATE = 3 * 768 * 500 / 60 + 2 * 50_000
+
+
+def scaled(k: float, where: Path) -> Path:
+    """The paper scenario with k times its word rate (speed and analog rate × k)."""
+    text = SCENARIO.read_text(encoding="utf-8")
+    text = re.sub(r"^speed_rpm = .*$", f"speed_rpm = {500.0 * k}", text, count=1, flags=re.M)
+    text = re.sub(r"^analog_rate_hz = .*$", f"analog_rate_hz = {50e3 * k}", text, count=1,
+                  flags=re.M)
+    p = where / f"paper-x{k:g}.toml"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def rss_mb() -> float:
+    """Current resident set size (MiB)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")

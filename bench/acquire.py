@@ -20,7 +20,6 @@ however long the run.
 
 from __future__ import annotations
 
-import re
 import sys
 import tempfile
 import threading
@@ -29,33 +28,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench._common import parser, report  # noqa: E402
+from bench._common import PAPER_RATE, parser, report, rss_mb, scaled  # noqa: E402
 from fpga.registers import DMA_FIFO_NAME  # noqa: E402
 from host.acquire import configure, record  # noqa: E402
 from host.rio import open_session  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "examples" / "paper-bench.toml"
-PAPER_RATE = 3 * 768 * 500 / 60 + 2 * 50_000        # words/s of the paper's bench: 119 200
-
-
-def scaled(k: float, where: Path) -> Path:
-    """The paper scenario with k times its word rate (speed and analog rate × k)."""
-    text = SCENARIO.read_text()
-    text = re.sub(r"^speed_rpm = .*$", f"speed_rpm = {500.0 * k}", text, count=1, flags=re.M)
-    text = re.sub(r"^analog_rate_hz = .*$", f"analog_rate_hz = {50e3 * k}", text, count=1,
-                  flags=re.M)
-    p = where / f"paper-x{k:g}.toml"
-    p.write_text(text)
-    return p
-
-
-def rss_mb() -> float:
-    """Current resident set size (MiB)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
 
 
 def emulator_only(scn: Path, seconds: float) -> float:

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import re
 import shutil
 import sys
 import tempfile
@@ -49,36 +48,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench._common import parser, report  # noqa: E402
+from bench._common import PAPER_RATE, parser, report, rss_mb, scaled  # noqa: E402
 from fpga import words as W  # noqa: E402
 from fpga.registers import DMA_FIFO_NAME  # noqa: E402
 from host.acquire import acquire  # noqa: E402
 from host.recording import Recording  # noqa: E402
 from host.rio import open_session  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "examples" / "paper-bench.toml"
-PAPER_RATE = 3 * 768 * 500 / 60 + 2 * 50_000        # words/s of the paper's bench: 119 200
 BYTES_PER_WORD = 18.5     # measured at 20x: 1311 MB for 71.5 M words (raw, decoded views, truth)
-
-
-def scaled(k: float, where: Path) -> Path:
-    """The paper scenario with k times its word rate (speed and analog rate × k)."""
-    text = SCENARIO.read_text(encoding="utf-8")
-    text = re.sub(r"^speed_rpm = .*$", f"speed_rpm = {500.0 * k}", text, count=1, flags=re.M)
-    text = re.sub(r"^analog_rate_hz = .*$", f"analog_rate_hz = {50e3 * k}", text, count=1,
-                  flags=re.M)
-    p = where / f"paper-x{k:g}.toml"
-    p.write_text(text, encoding="utf-8")
-    return p
-
-
-def rss_mb() -> float:
-    """Current resident set size (MiB)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
 
 
 class TeeFifo:
