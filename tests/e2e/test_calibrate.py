@@ -24,6 +24,7 @@ from calibration.table import load
 from fpga.rig import Rig
 from host.cli import main
 from host.recording import Recording
+from tests.e2e.beam_bench import beam_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DURATION = "4"
@@ -147,23 +148,6 @@ def test_another_pole_count(tmp, capsys):
 PHYSICS_DURATION = "3"
 
 
-def _physics_scenario(tmp: Path, name: str, rpm: float, defect: tuple[float, float] | None
-                      ) -> Path:
-    """The paper study's bench (``[motion] model = "beam"``) at ``rpm`` with a (width, depth)
-    inner-ring defect at 90°, or healthy."""
-    text = (EXAMPLES / "paper-study" / "bench.toml").read_text()
-    assert "speed_rpm = 500.0" in text and "width_m = 2.8e-3" in text
-    text = text.replace("speed_rpm = 500.0", f"speed_rpm = {rpm:.1f}")
-    if defect is None:
-        text = text[:text.index("\n[defect]")]
-    else:
-        text = text.replace("width_m = 2.8e-3", f"width_m = {defect[0]!r}").replace(
-            "depth_m = 20e-6", f"depth_m = {defect[1]!r}")
-    p = tmp / f"{name}.toml"
-    p.write_text(text)
-    return p
-
-
 @pytest.fixture(scope="module")
 def physics(tmp) -> dict[str, Path]:
     """3 s beam-model recordings: healthy at 200 rpm (10 revolutions), the two defects whose
@@ -173,7 +157,7 @@ def physics(tmp) -> dict[str, Path]:
              "6mm-500": (500.0, (6e-3, 30e-6))}
     out = {}
     for name, (rpm, defect) in cases.items():
-        sc = _physics_scenario(tmp, name, rpm, defect)
+        sc = beam_scenario(tmp, name, defect, rpm)
         out[name] = tmp / f"{name}.h5"
         assert main(["acquire", "--scenario", str(sc), "-o", str(out[name]), "--duration",
                      PHYSICS_DURATION, "--pace", "fast", "-q", "-f"]) == 0

@@ -20,6 +20,7 @@ from host.cli import build_parser, main
 from host.cli.diagnose import diagnose_arrays
 from host.cli.orbit import read_recording
 from host.rio import open_session
+from tests.e2e.beam_bench import beam_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -175,21 +176,6 @@ def test_bad_inputs_give_one_line_errors(recordings, tmp_path, capsys):
 
 
 # --- the physics model (examples/paper-study/bench.toml, docs/physics.md) -------------------
-def _beam_bench(tmp: Path, name: str, defect: tuple[float, float] | None) -> Path:
-    """The paper study's bench at 500 rpm with a (width, depth) defect on the stationary inner
-    ring at 90° (its outer ring turns with the shaft), or healthy."""
-    text = (EXAMPLES / "paper-study" / "bench.toml").read_text(encoding="utf-8")
-    assert 'model = "beam"' in text and "width_m = 2.8e-3" in text
-    if defect is None:
-        text = text[:text.index("\n[defect]")]
-    else:
-        text = text.replace("width_m = 2.8e-3", f"width_m = {defect[0]!r}").replace(
-            "depth_m = 20e-6", f"depth_m = {defect[1]!r}")
-    p = tmp / f"{name}.toml"
-    p.write_text(text, encoding="utf-8")
-    return p
-
-
 @pytest.fixture(scope="module")
 def beam_results(tmp_path_factory) -> dict[str, dict]:
     """4 s at 500 rpm, as the paper study's quick check: the 6 mm × 13 µm and 2.8 mm × 7.1 µm
@@ -199,7 +185,7 @@ def beam_results(tmp_path_factory) -> dict[str, dict]:
     cases = {"6mm": (6e-3, 13e-6), "2.8mm": (2.8e-3, 7.1e-6), "healthy": None}
     out = {}
     for name, defect in cases.items():
-        rec = _record(_beam_bench(tmp, name, defect), tmp / f"{name}.h5", 4.0)
+        rec = _record(beam_scenario(tmp, name, defect), tmp / f"{name}.h5", 4.0)
         _, out[name], _ = diagnose_arrays(read_recording(rec), _args())
     return out
 
