@@ -13,7 +13,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -24,13 +23,11 @@ import pytest
 from fpga import words as W
 from host.recording import Recording
 from sim.emulator import generate_words
+from tests.orbitrig_command import ORBITRIG
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "examples" / "paper-bench.toml"
 RIG = ROOT / "examples" / "paper-bench-rig.toml"
-_SCRIPT = Path(sys.executable).with_name("orbitrig")      # the console script operators run
-ORBITRIG = [str(_SCRIPT)] if _SCRIPT.exists() else [
-    sys.executable, "-c", "import sys; from host.cli import main; sys.exit(main())"]
 
 
 def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:

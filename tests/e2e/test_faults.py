@@ -15,7 +15,6 @@ import os
 import resource
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -32,14 +31,12 @@ from host.rio import open_session
 from sim.emulator import Emulation, generate_words
 from sim.emulator import open_session as open_emulator
 from sim.scenario import Scenario
+from tests.orbitrig_command import ORBITRIG
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 HEALTHY = EXAMPLES / "paper-bench-healthy.toml"
 DEFECT = EXAMPLES / "paper-bench.toml"
-_SCRIPT = Path(sys.executable).with_name("orbitrig")
-ORBITRIG = [str(_SCRIPT)] if _SCRIPT.exists() else [
-    sys.executable, "-c", "import sys; from host.cli import main; sys.exit(main())"]
 CLOCK = 80e6
 BOUND = 1.5e-6           # calibration truth error on 4 s (tests/e2e/test_calibrate.py)
 

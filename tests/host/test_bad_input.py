@@ -12,7 +12,6 @@ from __future__ import annotations
 import functools
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import h5py
@@ -27,14 +26,12 @@ from host.cli import main
 from host.recording import EVENT_KINDS, Recording, RecordingWriter
 from host.status import QuietStatus
 from sim.emulator import generate_words
+from tests.orbitrig_command import ORBITRIG
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 RIG = EXAMPLES / "paper-bench-rig.toml"
 SCENARIO = EXAMPLES / "paper-bench-healthy.toml"
-_SCRIPT = Path(sys.executable).with_name("orbitrig")
-ORBITRIG = [str(_SCRIPT)] if _SCRIPT.exists() else [
-    sys.executable, "-c", "import sys; from host.cli import main; sys.exit(main())"]
 
 
 def _fails(capsys, *args: str, names: str | Path, says: str) -> str:
