@@ -19,22 +19,22 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import fft as sfft
 
-from analysis.errors import SignalError
-from analysis.indicators import (ENERGY_UNIT_M2, Ellipse, SpectralIndicator, pca_ellipse,
+from orbitrig.analysis.errors import SignalError
+from orbitrig.analysis.indicators import (ENERGY_UNIT_M2, Ellipse, SpectralIndicator, pca_ellipse,
                                  spectral_indicator)
-from analysis.orbit import Orbit, resample_signal
-from analysis.order import (DETECT_RATIO, AngleGrid, FaultOrderEstimate, OrderSignal,
+from orbitrig.analysis.orbit import Orbit, resample_signal
+from orbitrig.analysis.order import (DETECT_RATIO, AngleGrid, FaultOrderEstimate, OrderSignal,
                             OrderSpectrum, PeriodicAverage, _estimate_fault_order, _lowpass_dft,
                             angle_grid, anti_alias_xy, cage_order, lowpass_orders, notch,
                             order_psd, periodic_average, resample_on, synchronous_average)
-from analysis.probes import ProbeOrbit, find_resonances
+from orbitrig.analysis.probes import ProbeOrbit, find_resonances
 
 
 @dataclass
 class Settings:
     """What the chain needs beyond the signals.
 
-    ``fault_order``: theoretical f0 (orders, from ``fpga.rig.Bearing.fault_order``);
+    ``fault_order``: theoretical f0 (orders, from ``orbitrig.fpga.rig.Bearing.fault_order``);
     ``n_elements``: N_b; ``samples_per_rev``: angle grid (default: the orbit's samples per
     revolution, i.e. the edge density, rounded to even); ``search_halfwidth`` δ (orders,
     default 3 % of f0); ``search_harmonics`` and ``fault_method`` for the fault-order search;
@@ -42,7 +42,7 @@ class Settings:
     ``band_harmonics``: the defect component shown in plots is band-limited to
     (band_harmonics + ½)·f̂0; ``orbit_notch_hz``/``probe_notch_hz``: fixed resonance bands
     (Hz) removed before resampling (§4.7); ``probe_notch_hz="auto"`` finds the probes'
-    resonances by comparison with the angle sensors (:func:`analysis.probes.find_resonances`)."""
+    resonances by comparison with the angle sensors (:func:`orbitrig.analysis.probes.find_resonances`)."""
 
     fault_order: float
     n_elements: int

@@ -1,7 +1,7 @@
 """Errors and warnings of the analysis package. Each message names the input at fault and says
 what to do.
 
-    OrbitrigError (fpga.errors)
+    OrbitrigError (orbitrig.fpga.errors)
     └── AnalysisError
         ├── LayoutError         the sensor layout cannot give an orbit (too few or repeated angles)
         ├── SignalError         an input signal is unusable (too short, not monotone, wrong shape)
@@ -13,7 +13,7 @@ what to do.
 
 from __future__ import annotations
 
-from fpga.errors import OrbitrigError
+from orbitrig.fpga.errors import OrbitrigError
 
 
 class AnalysisError(OrbitrigError):

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis import kernels
-from analysis.errors import SignalError
-from analysis.order import OrderSpectrum
+from orbitrig.analysis import kernels
+from orbitrig.analysis.errors import SignalError
+from orbitrig.analysis.order import OrderSpectrum
 
 #: energies enter the spectral indicator in this unit (m²): 1 µm². The paper does not state its
 #: unit; log(1 + S) only discriminates when S is O(1), which µm² gives for micrometre orbits.

@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 
-from analysis import kernels
-from analysis.errors import IllConditionedLayoutWarning, LayoutError, SignalError
-from analysis.splines import UniformSpline, not_a_knot
+from orbitrig.analysis import kernels
+from orbitrig.analysis.errors import IllConditionedLayoutWarning, LayoutError, SignalError
+from orbitrig.analysis.splines import UniformSpline, not_a_knot
 
 #: condition number of P above which the layout is reported as ill-conditioned (the 120° layout
 #: has √2; three sensors within ~70° of each other exceed 10, i.e. ≥ 7× the ideal noise gain)
@@ -231,7 +231,7 @@ def resample_signal(t: np.ndarray, values: np.ndarray, t_new: np.ndarray,
 
 def uniform_cubic(values: np.ndarray, pos: np.ndarray) -> np.ndarray:
     """Interpolating cubic spline of uniformly spaced samples at fractional indices ``pos``
-    (the B-spline form, :class:`analysis.splines.UniformSpline`: the same interpolant as a
+    (the B-spline form, :class:`orbitrig.analysis.splines.UniformSpline`: the same interpolant as a
     cubic spline away from the ends, a fraction of the cost of building one). ``values``: real
     or complex, (N,) or (N, C)."""
     return UniformSpline(values)(pos)

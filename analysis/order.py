@@ -20,10 +20,10 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy import fft as sfft
 from scipy.interpolate import CubicSpline
 
-from analysis import kernels
-from analysis.errors import FaultOrderError, SignalError
-from analysis.orbit import resample_signal
-from analysis.splines import UniformSpline
+from orbitrig.analysis import kernels
+from orbitrig.analysis.errors import FaultOrderError, SignalError
+from orbitrig.analysis.orbit import resample_signal
+from orbitrig.analysis.splines import UniformSpline
 
 
 @dataclass

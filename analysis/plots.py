@@ -20,8 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from analysis.diagnosis import Diagnosis, SourceResult  # noqa: E402
-from analysis.orbit import Orbit  # noqa: E402
+from orbitrig.analysis.diagnosis import Diagnosis, SourceResult  # noqa: E402
+from orbitrig.analysis.orbit import Orbit  # noqa: E402
 
 UM = 1e6
 COLORS = {"angle sensors": "#1f5fa8", "probes": "#c0392b"}

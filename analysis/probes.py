@@ -17,9 +17,9 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import median_filter
 
-from analysis import kernels
-from analysis.errors import LayoutError, SignalError
-from analysis.order import OrderSpectrum
+from orbitrig.analysis import kernels
+from orbitrig.analysis.errors import LayoutError, SignalError
+from orbitrig.analysis.order import OrderSpectrum
 
 
 @dataclass

@@ -4,7 +4,7 @@ with zero overflow, as a multiple of the paper's rate.
 The paper's bench produces 3 sensors × 768 edges/rev × 500 rpm / 60 + 2 probes × 50 kHz
 = 119 200 words/s (plus 100 heartbeats/s). The scenario ``examples/paper-bench.toml`` is scaled by
 k (speed × k, analog rate × k: k times the words per second of capture) and recorded through the
-operator's code path (``host.acquire.record`` on ``sim:``):
+operator's code path (``orbitrig.host.acquire.record`` on ``sim:``):
 
 * fast pacing — the board runs as fast as the host reads: the throughput of emulator + host,
   against the emulator alone read by a bare loop (the baseline, measured in the same run);
@@ -29,9 +29,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench._common import PAPER_RATE, parser, report, rss_mb, scaled  # noqa: E402
-from fpga.registers import DMA_FIFO_NAME  # noqa: E402
-from host.acquire import configure, record  # noqa: E402
-from host.rio import open_session  # noqa: E402
+from orbitrig.fpga.registers import DMA_FIFO_NAME  # noqa: E402
+from orbitrig.host.acquire import configure, record  # noqa: E402
+from orbitrig.host.rio import open_session  # noqa: E402
 
 
 

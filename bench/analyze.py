@@ -32,12 +32,12 @@ from pathlib import Path
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench._common import best_of, parser, peak_rss_mb, report  # noqa: E402
-from calibration.procedure import angles_from_edges, estimate_from_edges, make_table  # noqa: E402
-from host.acquire import acquire  # noqa: E402
-from host.cli.orbit import orbit_of, probes_of, read_recording  # noqa: E402
-from host.rio import open_session  # noqa: E402
-from analysis.diagnosis import Settings, diagnose  # noqa: E402
-from analysis.orbit import reconstruct  # noqa: E402
+from orbitrig.calibration.procedure import angles_from_edges, estimate_from_edges, make_table  # noqa: E402
+from orbitrig.host.acquire import acquire  # noqa: E402
+from orbitrig.host.pipeline import orbit, probe_orbit_of, read_recording  # noqa: E402
+from orbitrig.host.rio import open_session  # noqa: E402
+from orbitrig.analysis.diagnosis import Settings, diagnose  # noqa: E402
+from orbitrig.analysis.orbit import reconstruct  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,17 +80,17 @@ def main() -> None:
                            rig.encoder.radius_m, names=names)
 
     t_orbit = best_of(_orbit, args.repeat)
-    orbit = orbit_of(arrays, table)
-    t_probes = best_of(lambda: probes_of(arrays), args.repeat)
-    po = probes_of(arrays)
+    orbit_ = orbit(arrays, table)
+    t_probes = best_of(lambda: probe_orbit_of(arrays), args.repeat)
+    po = probe_orbit_of(arrays)
     b = rig.test_bearing()
     settings = Settings(fault_order=b.fault_order("inner"), n_elements=b.n_elements)
-    t_diag = best_of(lambda: diagnose(orbit, settings, po), args.repeat)
-    d = diagnose(orbit, settings, po)
-    dur = orbit.duration_s
+    t_diag = best_of(lambda: diagnose(orbit_, settings, po), args.repeat)
+    d = diagnose(orbit_, settings, po)
+    dur = orbit_.duration_s
     chain = t_apply + t_orbit + t_probes + t_diag
     cpu0 = time.process_time()
-    _apply(), _orbit(), probes_of(arrays), diagnose(orbit, settings, po)
+    _apply(), _orbit(), probe_orbit_of(arrays), diagnose(orbit_, settings, po)
     cpu_chain = time.process_time() - cpu0
     fig = {
         "recording_s": dur,

@@ -3,7 +3,7 @@
 The paper's bench (examples/paper-bench-healthy.toml and its defect twin paper-bench.toml: 48
 pole pairs, 3 sensors at 0/120/240°, 768 edges per revolution, 500 rpm, 80 MHz capture) with the
 speed fluctuation raised to 1 % RMS, emulated for --duration seconds (default 10) by
-``sim.emulator.generate_words`` and decoded with ``fpga.words.decode``; the estimates are
+``orbitrig.sim.emulator.generate_words`` and decoded with ``orbitrig.fpga.words.decode``; the estimates are
 compared with ``/truth/signature`` after removing the mean and the once-per-revolution component
 (unobservable). Figures:
 
@@ -40,12 +40,13 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench._common import best_of, parser, report  # noqa: E402
-from calibration.procedure import (EdgeArrays, angles_from_edges, compare_with_truth,  # noqa: E402
+from orbitrig.fpga.words import Edges
+from orbitrig.calibration.procedure import (angles_from_edges, compare_with_truth,  # noqa: E402
                                    estimate_from_edges, make_table, signature_error)
-from calibration.sequence import count_edges  # noqa: E402
-from fpga import words as W  # noqa: E402
-from sim.emulator import Emulation, generate_words  # noqa: E402
-from sim.scenario import Scenario  # noqa: E402
+from orbitrig.calibration.sequence import count_edges  # noqa: E402
+from orbitrig.fpga import words as W  # noqa: E402
+from orbitrig.sim.emulator import Emulation, generate_words  # noqa: E402
+from orbitrig.sim.scenario import Scenario  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 FLUCTUATION = 0.01
@@ -81,7 +82,7 @@ def record(sc: Scenario) -> dict:
     words = generate_words(sc)
     dec = W.decode(words)
     edges = {s.name: dec.edges[s.channel] for s in sc.rig.sensors}
-    return {"edges": {k: EdgeArrays(v.tick, v.level, v.seq) for k, v in edges.items()},
+    return {"edges": {k: Edges(v.tick, v.level, v.seq) for k, v in edges.items()},
             "start_tick": int(dec.heartbeats.tick[0]), "clock_hz": float(sc.rig.capture.clock_hz),
             "truth": Emulation(sc, truth=False).signature(), "rig": sc.rig}
 
@@ -112,7 +113,7 @@ def calibrate(rec: dict, method: str, t_max: float | None = None) -> tuple[objec
     edges = rec["edges"]
     if t_max is not None:
         limit = rec["start_tick"] + int(t_max * rec["clock_hz"])
-        edges = {k: EdgeArrays(v.tick[v.tick < limit], v.level[v.tick < limit],
+        edges = {k: Edges(v.tick[v.tick < limit], v.level[v.tick < limit],
                                v.seq[v.tick < limit]) for k, v in edges.items()}
     t0 = time.perf_counter()
     est = estimate_from_edges(rec["rig"], edges, rec["start_tick"], rec["clock_hz"], method)

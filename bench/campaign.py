@@ -30,8 +30,8 @@ from pathlib import Path
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench._common import parser, report  # noqa: E402
-from host.campaign import dask_client, plan_campaign, run_campaign  # noqa: E402
-from host.campaign_manifest import apply_overrides, to_toml  # noqa: E402
+from orbitrig.host.campaign import dask_client, plan_campaign, run_campaign  # noqa: E402
+from orbitrig.host.campaign_manifest import apply_overrides, to_toml  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TEMPLATE = ROOT / "examples" / "paper-study" / "bench.toml"
@@ -39,11 +39,11 @@ TEMPLATE = ROOT / "examples" / "paper-study" / "bench.toml"
 
 def make_table(tmp: Path, duration_s: float) -> Path:
     """A calibration table from a healthy emulated run of the template (500 rpm)."""
-    from calibration.procedure import estimate_from_edges
-    from calibration.procedure import make_table as table_of
-    from host.acquire import acquire
-    from host.cli.orbit import read_recording
-    from host.rio import open_session
+    from orbitrig.calibration.procedure import estimate_from_edges
+    from orbitrig.calibration.procedure import make_table as table_of
+    from orbitrig.host.acquire import acquire
+    from orbitrig.host.pipeline import read_recording
+    from orbitrig.host.rio import open_session
     rec, cal = tmp / "healthy.h5", tmp / "calibration.json"
     scen = tmp / "healthy.toml"
     doc = apply_overrides(tomllib.loads(TEMPLATE.read_text()), {}, ["defect"], str(TEMPLATE))

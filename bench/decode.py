@@ -20,8 +20,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench._common import best_of, parser, report  # noqa: E402
-from fpga import words as W  # noqa: E402
-from fpga.model import CaptureModel, CoreConfig  # noqa: E402
+from orbitrig.fpga import words as W  # noqa: E402
+from orbitrig.fpga.model import CaptureModel, CoreConfig  # noqa: E402
 
 CLOCK = 80_000_000
 EDGES_PER_REV = 768

@@ -38,13 +38,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench._common import parser, peak_rss_mb, report  # noqa: E402
-from fpga.model import AnalogInput, CaptureModel  # noqa: E402
-from fpga.registers import DMA_FIFO_NAME  # noqa: E402
-from sim import emulator as EM  # noqa: E402
-from sim import kinematic as KM  # noqa: E402
-from sim import probes as PR  # noqa: E402
-from sim import sensor as S  # noqa: E402
-from sim.scenario import Scenario  # noqa: E402
+from orbitrig.fpga.model import AnalogInput, CaptureModel  # noqa: E402
+from orbitrig.fpga.registers import DMA_FIFO_NAME  # noqa: E402
+from orbitrig.sim import emulator as EM  # noqa: E402
+from orbitrig.sim import kinematic as KM  # noqa: E402
+from orbitrig.sim import probes as PR  # noqa: E402
+from orbitrig.sim import sensor as S  # noqa: E402
+from orbitrig.sim.scenario import Scenario  # noqa: E402
 
 SCENARIO = ROOT / "examples" / "paper-bench.toml"
 STEP_S = 0.5

@@ -22,8 +22,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench._common import parser, report  # noqa: E402
 from bench.decode import realistic_stream  # noqa: E402
-from fpga import words as W  # noqa: E402
-from fpga.errors import FpgaError  # noqa: E402
+from orbitrig.fpga import words as W  # noqa: E402
+from orbitrig.fpga.errors import FpgaError  # noqa: E402
 
 
 def corpora(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:

@@ -32,9 +32,9 @@ from scipy.integrate import solve_ivp  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench._common import best_of, parser, report  # noqa: E402
-from fpga.rig import Rig  # noqa: E402
-from sim._physics_kernels import modal_rhs  # noqa: E402
-from sim.rig import _encoder_rows, build_bench, reduce, simulate  # noqa: E402
+from orbitrig.fpga.rig import Rig  # noqa: E402
+from orbitrig.sim._physics_kernels import modal_rhs  # noqa: E402
+from orbitrig.sim.rig import _encoder_rows, build_bench, reduce, simulate  # noqa: E402
 
 RIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples",
                    "paper-bench-rig.toml")

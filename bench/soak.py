@@ -5,7 +5,7 @@ The paper's bench makes 3 sensors × 768 edges/rev × 500 rpm / 60 + 2 probes ×
 119 200 words/s; the scenario ``examples/paper-bench.toml`` is scaled by ``--scale`` (speed and
 analog rate, default 20: ≈ 2.4 M words/s) and recorded in real time (the board runs on the
 wall clock, as hardware does, and its core drops events if the host falls behind) through the
-operator's code path (``host.acquire.acquire`` on ``sim:``) for ``--minutes`` (default 60).
+operator's code path (``orbitrig.host.acquire.acquire`` on ``sim:``) for ``--minutes`` (default 60).
 
 Between the board and the host a tee counts every word the board delivers (per word type and
 channel) and hashes them (SHA-256). Figures (JSON keys):
@@ -49,11 +49,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench._common import PAPER_RATE, parser, report, rss_mb, scaled  # noqa: E402
-from fpga import words as W  # noqa: E402
-from fpga.registers import DMA_FIFO_NAME  # noqa: E402
-from host.acquire import acquire  # noqa: E402
-from host.recording import Recording  # noqa: E402
-from host.rio import open_session  # noqa: E402
+from orbitrig.fpga import words as W  # noqa: E402
+from orbitrig.fpga.registers import DMA_FIFO_NAME  # noqa: E402
+from orbitrig.host.acquire import acquire  # noqa: E402
+from orbitrig.host.recording import Recording  # noqa: E402
+from orbitrig.host.rio import open_session  # noqa: E402
 
 BYTES_PER_WORD = 18.5     # measured at 20x: 1311 MB for 71.5 M words (raw, decoded views, truth)
 

@@ -3,15 +3,21 @@ arrays, plus the calibration-table file format). docs/calibration.md is the engi
 
 Modules:
 
-* :mod:`calibration.sequence` — edge numbering with missing edges (sequence numbers, timing,
+* :mod:`orbitrig.calibration.sequence` — edge numbering with missing edges (sequence numbers, timing,
   level parity);
-* :mod:`calibration.speed` — the smooth angle–time fit (P-spline);
-* :mod:`calibration.signature` — the single and joint estimators;
-* :mod:`calibration.angle` — edges → angle samples, nominal or with a table (origin, direction,
+* :mod:`orbitrig.calibration.speed` — the smooth angle–time fit (P-spline);
+* :mod:`orbitrig.calibration.signature` — the single and joint estimators;
+* :mod:`orbitrig.calibration.angle` — edges → angle samples, nominal or with a table (origin, direction,
   re-synchronisation after gaps, wrong-encoder refusal);
-* :mod:`calibration.table` — the JSON calibration file (write, load, validate, check a rig);
-* :mod:`calibration.procedure` — the procedure on a recording's arrays
-  (:func:`~calibration.procedure.estimate_from_edges`, :func:`~calibration.procedure.make_table`,
-  :func:`~calibration.procedure.angles_from_edges`, truth comparison);
-* :mod:`calibration.errors` — ``CalibrationError`` and its subclasses.
+* :mod:`orbitrig.calibration.table` — the JSON calibration file (write, load, validate, check a rig);
+* :mod:`orbitrig.calibration.procedure` — the procedure on a recording's arrays
+  (:func:`~orbitrig.calibration.procedure.estimate_from_edges`, :func:`~orbitrig.calibration.procedure.make_table`,
+  :func:`~orbitrig.calibration.procedure.angles_from_edges`, truth comparison);
+* :mod:`orbitrig.calibration.errors` — ``CalibrationError`` and its subclasses.
 """
+
+# This folder is the package ``orbitrig.calibration``; imported under its bare folder name (a checkout on
+# sys.path) it would be a second copy with its own module state, so that is refused.
+if __name__ != "orbitrig.calibration":
+    raise ImportError(f"{__name__} is orbitrig.calibration: install orbitrig (pip install -e .) and import "
+                      "orbitrig.calibration, not the bare folder name")

@@ -1,10 +1,10 @@
 """Edges → angle samples: time (s) and angle (rad, unwrapped) at each edge of a sensor.
 
-Two mappings of edge number n (missing edges counted, :mod:`calibration.sequence`):
+Two mappings of edge number n (missing edges counted, :mod:`orbitrig.calibration.sequence`):
 
 * **nominal**: angle = d · 2π n / N (d = ±1 the direction of rotation, N edges per revolution,
   n = 0 the first captured edge);
-* **calibrated**: with a table (:mod:`calibration.table`), the edge is table edge
+* **calibrated**: with a table (:mod:`orbitrig.calibration.table`), the edge is table edge
   j = d·(n − o) mod N and its angle is 2π k/N + c[j] with k = d·(n − o) the signed edge
   number from the table's origin o; the angle is then referred to the ring's revolution origin.
 
@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calibration.errors import EdgeDataError, EstimationError, TableMismatchError
-from calibration.sequence import EdgeCount, LocalPeriod, count_edges
-from calibration.signature import (KNOTS_PER_REV, SensorEdges, estimate, nominal_fit,
+from orbitrig.calibration.errors import EdgeDataError, EstimationError, TableMismatchError
+from orbitrig.calibration.sequence import EdgeCount, LocalPeriod, count_edges
+from orbitrig.calibration.signature import (KNOTS_PER_REV, SensorEdges, estimate, nominal_fit,
                                    pole_orders, remove_low_orders)
 
 TWO_PI = 2.0 * math.pi
@@ -54,7 +54,7 @@ def residual_pattern(t: np.ndarray, count: np.ndarray, edges_per_rev: int,
                      knots_per_rev: float = KNOTS_PER_REV) -> np.ndarray:
     """Per-edge residual of the nominal angle (count increasing) against a smooth fit in time
     with its once-per-revolution term: the periodic pattern of the sensor plus noise (rad;
-    :func:`calibration.signature.nominal_fit`)."""
+    :func:`orbitrig.calibration.signature.nominal_fit`)."""
     return nominal_fit(t, count, edges_per_rev, knots_per_rev).resid
 
 
@@ -222,13 +222,13 @@ def sensor_angles(name: str, tick: np.ndarray, level: np.ndarray | None, start_t
 
     ``tick``/``level``/``seq``: the decoded edges of the sensor's channel; ``gaps``: (n, 2)
     tick ranges with missing data; ``start_tick``/``clock_hz``: the recording's time base;
-    ``edges_per_rev``: N from the rig (:meth:`fpga.rig.Rig.edges_per_rev`). Without
+    ``edges_per_rev``: N from the rig (:meth:`orbitrig.fpga.rig.Rig.edges_per_rev`). Without
     ``corrections`` the angle is nominal (direction +1 unless given). With a table
     (``corrections`` in table order, ``level0`` its level after edge 0, ``pole_pairs`` of the
     ring) the origin and direction are found on the data, every run after a gap is
     re-synchronised, and a table whose ring fingerprint does not match is refused unless
     ``allow_mismatch``. ``period``: the local edge period of the edges' intervals when known
-    (:attr:`calibration.sequence.CleanEdges.period`), else measured."""
+    (:attr:`orbitrig.calibration.sequence.CleanEdges.period`), else measured."""
     N = int(edges_per_rev)
     t = edge_times(tick, start_tick, clock_hz)
     ec = count_edges(tick, level, seq, gaps, name=name, period=period)

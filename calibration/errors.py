@@ -1,7 +1,7 @@
 """Errors of the calibration package. Each message is one line that names the file, key, sensor
 or array at fault and says what to do.
 
-    OrbitrigError (fpga.errors)
+    OrbitrigError (orbitrig.fpga.errors)
     └── CalibrationError
         ├── EdgeDataError        edge arrays are malformed (lengths, order, too few edges)
         ├── EstimationError      the data do not allow an estimate (too short, period not found)
@@ -12,7 +12,7 @@ or array at fault and says what to do.
 
 from __future__ import annotations
 
-from fpga.errors import OrbitrigError
+from orbitrig.fpga.errors import OrbitrigError
 
 
 class CalibrationError(OrbitrigError):

@@ -1,4 +1,4 @@
-"""Per-order linear algebra of the joint estimate (:mod:`calibration.signature`), compiled.
+"""Per-order linear algebra of the joint estimate (:mod:`orbitrig.calibration.signature`), compiled.
 
 At each ring order n the joint method works with K×K complex matrices (K sensors, a handful):
 the covariance of the averages' scatter, its inverse, the projector onto the common ring

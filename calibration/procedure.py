@@ -1,49 +1,39 @@
 """The calibration procedure on a recording's arrays: edges → signature estimate → table, and the
 figures that tell a calibration engineer whether it worked.
 
-Arrays in, arrays (and a :class:`calibration.table.CalibrationTable`) out; the recording file
+Arrays in, arrays (and a :class:`orbitrig.calibration.table.CalibrationTable`) out; the recording file
 itself is read by ``host`` (``orbitrig calibrate``), which passes the decoded edges here.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
-
 import numpy as np
 
-from calibration.angle import SensorAngles, binned_pattern, edge_times, resynchronise, sensor_angles
-from calibration.errors import EstimationError, TableMismatchError
-from calibration.sequence import CleanEdges, EdgeCount, LocalPeriod, clean_edges, count_edges
-from calibration.signature import (KNOTS_PER_REV, NominalFit, PeriodCheck,  # noqa: F401
+from orbitrig.calibration.angle import SensorAngles, binned_pattern, edge_times, resynchronise, sensor_angles
+from orbitrig.calibration.errors import EstimationError, TableMismatchError
+from orbitrig.calibration.sequence import CleanEdges, EdgeCount, LocalPeriod, clean_edges, count_edges
+from orbitrig.calibration.signature import (KNOTS_PER_REV, NominalFit, PeriodCheck,  # noqa: F401
                                    SensorEdges, SignatureEstimate, check_options, estimate,
                                    estimate_prefitted, fft_friendly_length, nominal_fit,
                                    remove_low_orders, revolution_period)
-from calibration.table import CalibrationTable, SensorTable, check_rig
+from orbitrig.calibration.table import CalibrationTable, SensorTable, check_rig
+from orbitrig.fpga.words import Edges
 
 ORIGIN_TEXT = ("table edge 0 of each sensor is the edge at which it sits over the maximum of "
                "the ring's low-order profile (orders 2..P/2 without pole-pair multiples)")
 
 
-@dataclass(frozen=True)
-class EdgeArrays:
-    """Decoded edges of one sensor's channel: int64 ticks, uint8 levels, uint16 seq (or None)."""
-
-    tick: np.ndarray
-    level: np.ndarray | None = None
-    seq: np.ndarray | None = None
-
-    def cleaned(self) -> tuple[EdgeArrays, CleanEdges]:
-        """The edges without glitch pulses and out-of-order (damaged) edges
-        (:func:`calibration.sequence.clean_edges`), and what was removed."""
-        c = clean_edges(self.tick, self.level, self.seq)
-        if c.keep.all() and not c.repaired:
-            return self, c
-        return EdgeArrays(c.tick, c.level, None if c.seq is None else
-                          c.seq.astype(np.uint16)), c
+def cleaned(edges: Edges) -> tuple[Edges, CleanEdges]:
+    """The edges without glitch pulses and out-of-order (damaged) edges
+    (:func:`orbitrig.calibration.sequence.clean_edges`), and what was removed."""
+    c = clean_edges(edges.tick, edges.level, edges.seq)
+    if c.keep.all() and not c.repaired:
+        return edges, c
+    return Edges(c.tick, c.level, None if c.seq is None else c.seq.astype(np.uint16)), c
 
 
-def prepare_sensor(name: str, edges: EdgeArrays, start_tick: int, clock_hz: float,
+def prepare_sensor(name: str, edges: Edges, start_tick: int, clock_hz: float,
                    edges_per_rev: int, angle_rad: float, pole_pairs: int,
                    gaps: np.ndarray | None = None, check_period: bool = True,
                    knots_per_rev: float = KNOTS_PER_REV, *, period: LocalPeriod | None = None
@@ -51,12 +41,12 @@ def prepare_sensor(name: str, edges: EdgeArrays, start_tick: int, clock_hz: floa
     """Number one sensor's edges, check the revolution period, re-synchronise runs after gaps
     on the signature pattern of the longest run; the estimator's input for that sensor.
     ``period``: the local edge period of the edges' intervals when known
-    (:attr:`calibration.sequence.CleanEdges.period`)."""
+    (:attr:`orbitrig.calibration.sequence.CleanEdges.period`)."""
     return _prepare_sensor(name, edges, start_tick, clock_hz, edges_per_rev, angle_rad,
                            pole_pairs, gaps, check_period, knots_per_rev, period)[:3]
 
 
-def _prepare_sensor(name: str, edges: EdgeArrays, start_tick: int, clock_hz: float,
+def _prepare_sensor(name: str, edges: Edges, start_tick: int, clock_hz: float,
                     edges_per_rev: int, angle_rad: float, pole_pairs: int,
                     gaps: np.ndarray | None, check_period: bool, knots_per_rev: float,
                     period: LocalPeriod | None
@@ -112,19 +102,19 @@ def _period_message(name: str, pc: PeriodCheck) -> str:
     return f"{head}; {fix}"
 
 
-def estimate_from_edges(rig: object, edges: Mapping[str, EdgeArrays], start_tick: int,
+def estimate_from_edges(rig: object, edges: Mapping[str, Edges], start_tick: int,
                         clock_hz: float, method: str = "joint",
                         gaps: Mapping[str, np.ndarray] | None = None,
                         direction: int | None = None, knots_per_rev: float = KNOTS_PER_REV,
                         window: str = "rect", check_period: bool = True) -> SignatureEstimate:
-    """Signature estimate of the sensors in ``edges`` (name → :class:`EdgeArrays`), with the
-    rig (an :class:`fpga.rig.Rig`) giving edges per revolution, angles and pole pairs."""
+    """Signature estimate of the sensors in ``edges`` (name → :class:`Edges`), with the
+    rig (an :class:`orbitrig.fpga.rig.Rig`) giving edges per revolution, angles and pole pairs."""
     check_options(method, knots_per_rev, window)
     inputs, prefits = [], []
     resync = {}
     for name, e in edges.items():
         s = rig.sensor(name)
-        e, cl = e.cleaned()
+        e, cl = cleaned(e)
         se, ec, shifts, prefit = _prepare_sensor(
             name, e, start_tick, clock_hz, rig.edges_per_rev(s), s.angle_rad,
             rig.encoder.pole_pairs, None if gaps is None else gaps.get(name), check_period,
@@ -228,7 +218,7 @@ def residual_figures(est: SignatureEstimate) -> dict:
                       if k in est.figures}}
 
 
-def angles_from_edges(rig: object, edges: Mapping[str, EdgeArrays], start_tick: int,
+def angles_from_edges(rig: object, edges: Mapping[str, Edges], start_tick: int,
                       clock_hz: float, table: CalibrationTable | None = None,
                       gaps: Mapping[str, np.ndarray] | None = None,
                       allow_mismatch: bool = False, direction: int | None = None
@@ -236,10 +226,10 @@ def angles_from_edges(rig: object, edges: Mapping[str, EdgeArrays], start_tick: 
     """Every sensor's angle samples (s, rad), calibrated with ``table`` when given.
 
     What ``orbitrig orbit``/``diagnose`` call with ``--calibration``: ``rig`` the recording's
-    :class:`fpga.rig.Rig`, ``edges`` name → :class:`EdgeArrays`, the recording's time base and
-    gap ranges. With a table, it is first checked against the rig (:func:`calibration.table.
+    :class:`orbitrig.fpga.rig.Rig`, ``edges`` name → :class:`Edges`, the recording's time base and
+    gap ranges. With a table, it is first checked against the rig (:func:`orbitrig.calibration.table.
     check_rig`; ``allow_mismatch`` passes a serial mismatch and a weak fingerprint), then each
-    sensor is aligned on it (:func:`calibration.angle.sensor_angles`); the direction found on
+    sensor is aligned on it (:func:`orbitrig.calibration.angle.sensor_angles`); the direction found on
     the data must agree between sensors."""
     if table is not None:
         check_rig(table, rig, list(edges), allow_serial_mismatch=allow_mismatch)
@@ -247,7 +237,7 @@ def angles_from_edges(rig: object, edges: Mapping[str, EdgeArrays], start_tick: 
     for name, e in edges.items():
         n = rig.edges_per_rev(name)
         g = None if gaps is None else gaps.get(name)
-        e, cl = e.cleaned()
+        e, cl = cleaned(e)
         if table is None:
             out[name] = sensor_angles(name, e.tick, e.level, start_tick, clock_hz, n, seq=e.seq,
                                       gaps=g, direction=direction, period=cl.period)

@@ -10,7 +10,7 @@ clues give the number of missing edges before an edge:
   the gap), exact for short gaps;
 * the level after each edge, which must alternate when both edges are captured (parity).
 
-The count here is the best combination of these; :func:`calibration.angle.resynchronise` then
+The count here is the best combination of these; :func:`orbitrig.calibration.angle.resynchronise` then
 fixes each contiguous run's position within the revolution on the signature pattern, so an
 error here can never shift every later edge silently.
 """
@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from scipy.ndimage import median_filter
 
-from calibration.errors import EdgeDataError
+from orbitrig.calibration.errors import EdgeDataError
 
 SEQ_MOD = 1 << 15
 #: an interval longer than this many local edge periods holds missing edges
@@ -76,7 +76,7 @@ def check_edges(tick: np.ndarray, level: np.ndarray | None = None, name: str = "
         if bad.size:
             raise EdgeDataError(f"{name}: ticks must increase; edge {bad[0] + 1} (tick "
                                 f"{int(tick[bad[0] + 1])}) is not after the one before; "
-                                "decode the recording again (fpga.words.decode) and drop "
+                                "decode the recording again (orbitrig.fpga.words.decode) and drop "
                                 "edges the decoder flagged as edge_backwards")
 
 

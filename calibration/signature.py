@@ -6,12 +6,12 @@ its once-per-revolution (order 1) component: neither is observable without an ex
 reference (order 1 is indistinguishable from shaft runout, the mean from the sensor's mounting
 angle), so both are left to the orbit (docs/calibration.md).
 
-Model. Sensor k's edge n (numbered with the missing ones, :mod:`calibration.sequence`) sits at
+Model. Sensor k's edge n (numbered with the missing ones, :mod:`orbitrig.calibration.sequence`) sits at
 the nominal angle α_n = 2π n/N; the shaft reaches its true angle at time t_n, so
 
     α_n + c_k[n mod N] = θ_k(t_n) + orbit_k(t_n) + noise,
 
-with θ_k(t) smooth (speed fluctuation, :mod:`calibration.speed`, with its own once-per-rev
+with θ_k(t) smooth (speed fluctuation, :mod:`orbitrig.calibration.speed`, with its own once-per-rev
 regressors) and the orbit term (X sin θ_k − Y cos θ_k)/R (Eq. 11–14). Both estimators alternate
 a spline fit of θ_k(t) to α + c and a synchronous average of the residual θ̂_k(t_n) − α_n over
 complete revolutions (equal weights by default, a Hann taper on request); this converges to the
@@ -39,7 +39,7 @@ Revolution origin (no index pulse): table edge 0 of every sensor is the edge at 
 sensor sits over the maximum of the ring's low-order profile (orders 2 … P/2 without the
 pole-pair multiples, P pole pairs: pole-pitch errors, fixed to the ring). It is a property of
 the ring, so two calibrations of one encoder agree, and all sensors' edge 0 refer to the same
-ring point. Applying a table finds it again by pattern matching (:mod:`calibration.angle`).
+ring point. Applying a table finds it again by pattern matching (:mod:`orbitrig.calibration.angle`).
 """
 
 from __future__ import annotations
@@ -52,14 +52,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.fft
 
-from calibration.errors import EstimationError
-from calibration.orders import golden_peak, revolution_scatter, ring_estimators
-from calibration.speed import SmoothFit, SmoothFitter
+from orbitrig.calibration.defaults import KNOTS_PER_REV
+from orbitrig.calibration.errors import EstimationError
+from orbitrig.calibration.orders import golden_peak, revolution_scatter, ring_estimators
+from orbitrig.calibration.speed import SmoothFit, SmoothFitter
 
 TWO_PI = 2.0 * math.pi
 
-#: default spline knots per revolution of the speed fit (docs/calibration.md "Choices")
-KNOTS_PER_REV = 3.3
 #: least complete revolutions an estimate needs
 MIN_REVOLUTIONS = 4
 #: orders pooled on each side when estimating the cross-sensor covariance of the joint method
@@ -79,7 +78,7 @@ class SensorEdges:
     """One sensor's edges as the estimator takes them.
 
     ``t``: edge times (s since arm); ``count``: edge numbers (int64, missing edges counted,
-    :func:`calibration.sequence.count_edges`); ``level``: level after each edge (or None);
+    :func:`orbitrig.calibration.sequence.count_edges`); ``level``: level after each edge (or None);
     ``angle_rad``: the sensor's angle θ_k from the rig file."""
 
     name: str
@@ -180,7 +179,7 @@ def _revolution_period_s(t: np.ndarray, count: np.ndarray, n_per_rev: int) -> fl
 @dataclass(frozen=True)
 class NominalFit:
     """The speed fit of edges' nominal angle (:func:`nominal_fit`): ``fitter`` (the
-    :class:`calibration.speed.SmoothFitter` at the edge times, with the once-per-revolution
+    :class:`orbitrig.calibration.speed.SmoothFitter` at the edge times, with the once-per-revolution
     pair), its ``fit`` and ``resid`` = fit(t) − nominal angle (rad per edge)."""
 
     fitter: SmoothFitter
@@ -652,7 +651,7 @@ def _combine_joint(tracks: Sequence[_Track], revs: _Revs, pole_pairs: int,
     def solve(zr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Estimator L per ring order and the sensor-specific variance τ² (per order band) for
         the averages ``zr`` (n, K): τ² from what the common-ring model leaves beyond noise
-        (:func:`calibration.orders.ring_estimators`)."""
+        (:func:`orbitrig.calibration.orders.ring_estimators`)."""
         return ring_estimators(cov_r, phi_r, np.ascontiguousarray(zr), idx, ring, COV_BAND)
 
     def apply(L: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -975,7 +974,7 @@ def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: 
     ``single`` (each sensor alone) or ``joint`` (all sensors together; needs ≥ 2 sensors with
     one edge count); ``pole_pairs``: of the ring (orders that are its multiples are each
     sensor's own in the joint method); ``direction``: +1 if the angle increased during the
-    recording, −1 if it decreased (:func:`calibration.angle.detect_direction`);
+    recording, −1 if it decreased (:func:`orbitrig.calibration.angle.detect_direction`);
     ``knots_per_rev``: spline knots per revolution of the speed fit; ``window``: taper of the
     synchronous average over revolutions (``rect``: equal weights, or ``hann``); the
     backfitting stops after ``max_iter`` passes or when the corrections have converged to

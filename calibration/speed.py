@@ -10,7 +10,7 @@ Why a spline in time with a few knots per revolution: the signature is periodic 
 orders ≥ 1 (cycles per revolution) while inertia keeps speed fluctuations well below one order;
 a cubic with knot spacing h follows a fluctuation of frequency f to a relative error of about
 (2π f h)⁴/384, and cannot follow the signature's orders above ~1/(2h) at all. The joint
-estimation in :mod:`calibration.signature` fits the spline and the periodic signature together,
+estimation in :mod:`orbitrig.calibration.signature` fits the spline and the periodic signature together,
 so what the spline partly absorbs at low orders is given back to the signature.
 
 Optional extra regressors (``extra``: columns evaluated at the samples, e.g. cos α and sin α of
@@ -21,7 +21,7 @@ revolution and which would otherwise leak into orders 2, 4, 5, … of the averag
 
 :class:`SmoothFitter` holds what does not depend on the fitted values (the factorised normal
 equations for given times, knots, weights and regressors), for a backfitting loop that fits
-new values at the same samples many times (:mod:`calibration.signature`).
+new values at the same samples many times (:mod:`orbitrig.calibration.signature`).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import numba
 import numpy as np
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
-from calibration.errors import EdgeDataError
+from orbitrig.calibration.errors import EdgeDataError
 
 #: the sums over samples may be reordered (vectorised): rounding-level differences only
 _REASSOC = {"reassoc", "contract"}

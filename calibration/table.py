@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from calibration.errors import TableError, TableMismatchError
+from orbitrig.calibration.errors import TableError, TableMismatchError
 
 FORMAT = "orbitrig-calibration"
 VERSION = 1
@@ -309,7 +309,7 @@ def parse(text: str, path: str = "<table>") -> CalibrationTable:
 
 def load(path: str | Path, rig: Any = None, sensors: list[str] | None = None,
          allow_serial_mismatch: bool = False) -> CalibrationTable:
-    """Read and validate a calibration file; with ``rig`` (an :class:`fpga.rig.Rig`), also check
+    """Read and validate a calibration file; with ``rig`` (an :class:`orbitrig.fpga.rig.Rig`), also check
     it belongs to that rig's encoder (:func:`check_rig`, for ``sensors`` or all the rig's)."""
     p = Path(path)
     try:
@@ -332,7 +332,7 @@ def load(path: str | Path, rig: Any = None, sensors: list[str] | None = None,
 
 def check_rig(table: CalibrationTable, rig: Any, sensors: list[str] | None = None,
               allow_serial_mismatch: bool = False) -> None:
-    """Refuse a table that does not belong to ``rig`` (an :class:`fpga.rig.Rig`).
+    """Refuse a table that does not belong to ``rig`` (an :class:`orbitrig.fpga.rig.Rig`).
 
     The encoder serial must agree when both are set (``allow_serial_mismatch`` overrides: a
     re-labelled ring); the pole pairs and each sensor's edges per revolution must agree (a

@@ -99,7 +99,7 @@ def _section(path: str, summary: str, p: argparse.ArgumentParser, level: int) ->
 def render() -> str:
     """The reference page (Markdown)."""
     os.environ["COLUMNS"] = "100"   # usage lines wrap the same everywhere before joining
-    from host.cli import build_parser
+    from orbitrig.host.cli import build_parser
     parser = build_parser()
     subs = sorted(_subparsers(parser))
     lines = [HEADER, "| command | what it does |", "|---|---|"]

@@ -11,7 +11,7 @@ them all. Hierarchy here::
         ├── DecodeError        the word stream cannot be decoded at all (e.g. wrong dtype)
         └── RigFileError       a rig file is malformed (the message names the file and key)
 
-Bad *words* never raise: the decoder counts and locates them instead (see ``fpga.words``).
+Bad *words* never raise: the decoder counts and locates them instead (see ``orbitrig.fpga.words``).
 """
 
 from __future__ import annotations

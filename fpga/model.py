@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from fpga import words as W
-from fpga.errors import StimulusError
-from fpga.registers import LIVE_REGISTERS, register_map
+from orbitrig.fpga import words as W
+from orbitrig.fpga.errors import StimulusError
+from orbitrig.fpga.registers import LIVE_REGISTERS, register_map
 
 _T_MASK = np.int64(W.TIMESTAMP_MASK)
 

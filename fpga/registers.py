@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fpga.errors import RegisterError
+from orbitrig.fpga.errors import RegisterError
 
 FIRMWARE_ID = 0x4F524247          # ASCII "ORBG"
 FIRMWARE_VERSION = (1, 0, 0)      # major, minor, patch; the host accepts the same major

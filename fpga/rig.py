@@ -18,7 +18,7 @@ from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from fpga.errors import RigFileError
+from orbitrig.fpga.errors import RigFileError
 
 _NUM = (int, float)
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from fpga.errors import DecodeError
+from orbitrig.fpga.errors import DecodeError
 
 # --- format constants -------------------------------------------------------------------------
 FORMAT_MAJOR = 1
@@ -124,11 +124,13 @@ def tags(words: np.ndarray) -> np.ndarray:
 # --- decoded containers -----------------------------------------------------------------------
 @dataclass(frozen=True)
 class Edges:
-    """Decoded edges of one digital channel: full ticks, level after the edge, sequence number."""
+    """Edges of one digital channel: full ticks (int64), the level after each edge (uint8) and
+    the channel's sequence number (uint16). Decoded words always carry level and sequence;
+    edges from other systems' files may lack them (None)."""
 
     tick: np.ndarray
-    level: np.ndarray
-    seq: np.ndarray
+    level: np.ndarray | None = None
+    seq: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.tick.size)

@@ -4,7 +4,7 @@ One thread owns the board while streaming (:class:`_Reader`): it reads the DMA F
 the chunks to the acquisition thread through a bounded queue; when the queue is full it waits,
 the board's buffer fills, and the core reports what it had to drop in-band (overflow records),
 so nothing is ever lost silently on the host side. The acquisition thread appends the raw words
-to the recording, decodes them incrementally with ``fpga.words.StreamDecoder`` (the one codec),
+to the recording, decodes them incrementally with ``orbitrig.fpga.words.StreamDecoder`` (the one codec),
 turns every anomaly into an event, shows the live status and flushes the file at least every
 ``flush_interval_s``. Memory stays bounded by the queue and one flush interval of data.
 
@@ -30,15 +30,15 @@ from typing import Any
 
 import numpy as np
 
-from fpga import words as W
-from fpga.errors import RegisterError
-from fpga.registers import DMA_FIFO_NAME, register_map
-from fpga.rig import Rig
-from host.edge_checks import EdgeTiming
-from host.errors import AcquisitionError, HostError, RecordingError
-from host.recording import RecordingWriter, event_row, make_events
-from host.rio import BoardSession, check_rig_fits, open_session
-from host.status import LiveFigures, QuietStatus, StatusDisplay
+from orbitrig.fpga import words as W
+from orbitrig.fpga.errors import RegisterError
+from orbitrig.fpga.registers import DMA_FIFO_NAME, register_map
+from orbitrig.fpga.rig import Rig
+from orbitrig.host.edge_checks import EdgeTiming
+from orbitrig.host.errors import AcquisitionError, HostError, RecordingError
+from orbitrig.host.recording import RecordingWriter, event_row, make_events
+from orbitrig.host.rio import BoardSession, check_rig_fits, open_session
+from orbitrig.host.status import LiveFigures, QuietStatus, StatusDisplay
 
 
 @dataclass(frozen=True)

@@ -3,9 +3,9 @@ it is a scenario, calibrated and diagnosed as one Dask task; results in one tabl
 an HTML report (docs/campaigns.md).
 
 Orchestration only: the numerical work is done by ``calibration`` and ``analysis`` through the
-same functions as ``orbitrig diagnose`` (:mod:`host.campaign_task`), emulation goes through the
+same functions as ``orbitrig diagnose`` (:mod:`orbitrig.host.campaign_task`), emulation goes through the
 host path (resource ``sim:<scenario>``, fast pacing), the manifest is parsed by
-:mod:`host.campaign_manifest` and the figures are drawn by :mod:`host.campaign_report`.
+:mod:`orbitrig.host.campaign_manifest` and the figures are drawn by :mod:`orbitrig.host.campaign_report`.
 
 The output folder holds ``scenarios/<id>.toml`` (what each emulated item ran), ``recordings/``,
 ``calibration/`` (reference tables), ``items/<key>.json`` (one result row per finished item,
@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from host.campaign_manifest import Item, Manifest, ManifestError, assign_keys, load_manifest
-from host.campaign_task import check_diagnosis_options, one_line, run_item, warm_up
-from host.errors import HostError
+from orbitrig.host.campaign_manifest import Item, Manifest, ManifestError, assign_keys, load_manifest
+from orbitrig.host.campaign_task import check_diagnosis_options, one_line, run_item, warm_up
+from orbitrig.host.errors import HostError
 
 #: environment of the local workers: one thread per worker process for every library that
 #: would otherwise start its own pool (the tasks are independent and CPU-bound)
@@ -370,7 +370,7 @@ def finish(plan: Plan, run: CampaignRun | None = None, report: bool = True) -> d
     written = write_table(df, plan.outdir, plan.manifest.outputs)
     rep: list[Path] = []
     if report:
-        from host.campaign_report import campaign_report
+        from orbitrig.host.campaign_report import campaign_report
         rep = campaign_report(plan.manifest, df, plan.outdir)
     status = df["status"].value_counts().to_dict() if len(df) else {}
     failures = [{"id": r["id"], "error": r["error"]} for _, r in df.iterrows()

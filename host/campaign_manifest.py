@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from host.errors import HostError
+from orbitrig.host.errors import HostError
 
 #: bumped when the meaning of a stored result changes (old results are then recomputed)
 RESULT_FORMAT = 1

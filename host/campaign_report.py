@@ -20,9 +20,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from analysis import plots  # noqa: E402
-from host.campaign_manifest import Manifest  # noqa: E402
-from host.report import Image, Section, default_meta, write_report  # noqa: E402
+from orbitrig.analysis import plots  # noqa: E402
+from orbitrig.host.campaign_manifest import Manifest  # noqa: E402
+from orbitrig.host.report import Image, Section, default_meta, write_report  # noqa: E402
 
 UM = 1e6
 SOURCES = (("probe", "proximity probes"), ("angle", "angle sensors"))
@@ -53,7 +53,7 @@ def axes_of(man: Manifest, df: Any) -> tuple[str | None, str | None]:
                                                and n != x), None)
     for name, what in ((x, "x"), (series, "series")):
         if name is not None and name not in df.columns:
-            from host.campaign_manifest import ManifestError
+            from orbitrig.host.campaign_manifest import ManifestError
             raise ManifestError(f"{man.path}: [report].{what} = {name!r}: no item has that label")
     return x, series
 

@@ -10,56 +10,41 @@ what the commands give for the same recording and options.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import socket
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from analysis.indicators import spectral_indicator
-from fpga.errors import OrbitrigError
+from orbitrig.analysis.indicators import spectral_indicator
+from orbitrig.fpga.errors import OrbitrigError
+
+if TYPE_CHECKING:
+    from orbitrig.host.pipeline import DiagnosisOptions, OrbitOptions
 
 #: harmonics of the fault order whose energies go in the table (Fig. 23–24 show 1..10)
 TABLE_HARMONICS = tuple(range(1, 11))
 
 
-def diagnosis_args(options: dict[str, Any]) -> argparse.Namespace:
-    """The options of ``orbitrig diagnose`` with a manifest's ``[diagnosis]`` values applied
-    (``probe_notch``/``orbit_notch`` lists of ``LO:HI`` strings, ``fault_method`` "comb" or
-    a harmonic number)."""
-    from host.cli.diagnose import add_diagnosis_args
-    from host.cli.orbit import add_calibration_args
-    p = argparse.ArgumentParser(add_help=False)
-    add_calibration_args(p)
-    add_diagnosis_args(p)
-    args = p.parse_args([])
-    for k, v in options.items():
-        setattr(args, k, str(v) if k == "fault_method" else v)
-    return args
+def manifest_options(options: dict[str, Any]) -> tuple[DiagnosisOptions, OrbitOptions]:
+    """The diagnosis and orbit options of a manifest's ``[diagnosis]`` values (the options of
+    ``orbitrig diagnose`` by their key names; ``probe_notch``/``orbit_notch`` lists of
+    ``LO:HI`` strings, ``fault_method`` "comb" or a harmonic number)."""
+    from orbitrig.host.pipeline import DiagnosisOptions, OrbitOptions
+
+    return (DiagnosisOptions.from_mapping(options, names="keys"),
+            OrbitOptions.from_mapping(options))
 
 
 def check_diagnosis_options(options: dict[str, Any], where: str) -> None:
     """Fail early (on the client) on malformed ``[diagnosis]`` values."""
-    from host.campaign_manifest import ManifestError
-    from host.cli.diagnose import parse_band, parse_harmonics
+    from orbitrig.host.campaign_manifest import ManifestError
     try:
-        a = diagnosis_args(options)
-        parse_harmonics(a.harmonics)
-        for b in (a.probe_notch or []):
-            if b not in ("auto", "none"):
-                parse_band(b, "probe_notch")
-        for b in (a.orbit_notch or []):
-            parse_band(b, "orbit_notch")
-        if a.fault_method != "comb":
-            int(a.fault_method)
+        manifest_options(options)
     except OrbitrigError as exc:
         raise ManifestError(f"{where}: [diagnosis]: {exc}") from None
-    except ValueError:
-        raise ManifestError(f"{where}: [diagnosis].fault_method: \"comb\" or a harmonic "
-                            "number") from None
 
 
 def one_line(exc: BaseException) -> str:
@@ -84,8 +69,8 @@ def _source_columns(prefix: str, src: Any, f0: float) -> dict[str, Any]:
 
 
 def _emulate(spec: dict, rec: Path) -> dict:
-    from host.acquire import acquire
-    from host.rio import open_session
+    from orbitrig.host.acquire import acquire
+    from orbitrig.host.rio import open_session
     rec.parent.mkdir(parents=True, exist_ok=True)
     opts = dict(spec.get("resource_options") or {})
     # one thread per worker: the parallelism of a campaign is its workers
@@ -102,7 +87,7 @@ def _emulate(spec: dict, rec: Path) -> dict:
 
 
 def run_item(spec: dict, reference: dict | None = None) -> dict:
-    """Run one item (``spec`` from :func:`host.campaign.item_spec`); ``reference`` is the
+    """Run one item (``spec`` from :func:`orbitrig.host.campaign.item_spec`); ``reference`` is the
     result row of the item whose calibration table this one uses. Returns the result row."""
     t0 = time.perf_counter()
     row: dict[str, Any] = {"id": spec["id"], "key": spec["key"], "kind": spec["kind"],
@@ -119,40 +104,40 @@ def run_item(spec: dict, reference: dict | None = None) -> dict:
 
 
 def _run(spec: dict, reference: dict | None) -> dict[str, Any]:
-    from host.cli.diagnose import diagnose_arrays
-    from host.cli.orbit import calibrate, read_recording
+    from orbitrig.host import pipeline
+
     out: dict[str, Any] = {}
+    rec = Path(spec["recording"])
     if spec["kind"] == "scenario":
-        rec = Path(spec["recording"])
         t = time.perf_counter()
         acq = _emulate(spec, rec)
         out["emulate_s"] = time.perf_counter() - t
         out["words"] = acq["words"]
-    else:
-        rec = Path(spec["recording"])
     out["recording"] = str(rec)
     t = time.perf_counter()
-    arrays = read_recording(rec)
-    args = diagnosis_args(spec["diagnosis"])
+    arrays = pipeline.read_recording(rec)
+    d_options, o_options = manifest_options(spec["diagnosis"])
     cal = spec["calibration"]
+    calibration: str | None = None
     if cal["mode"] == "none":
-        args.calibration = "none"
+        calibration = "none"
     elif cal["mode"] == "table":
-        args.calibration = cal["path"]
+        calibration = cal["path"]
     elif cal["mode"] == "reference" and reference is not None:
         if reference.get("status") != "ok" or not reference.get("calibration_table"):
             raise OrbitrigError(f"calibration reference item '{reference.get('id')}' failed: "
                                 f"{reference.get('error') or 'no table'}")
-        args.calibration = reference["calibration_table"]
+        calibration = reference["calibration_table"]
     elif cal["mode"] == "reference":
         # this item is the reference: calibrate on it and keep the table for the others
-        table, _ = calibrate(arrays, None, args.ignore_serial)
+        table = pipeline.calibrate(arrays, pipeline.CalibrationOptions(method=None)).table
         path = Path(spec["table_file"])
         path.parent.mkdir(parents=True, exist_ok=True)
         table.save(path)
         out["calibration_table"] = str(path)
-        args.calibration = str(path)
-    d, figures, _ = diagnose_arrays(arrays, args)
+        calibration = str(path)
+    run = pipeline.diagnose(arrays, calibration, d_options, o_options)
+    d, figures = run.diagnosis, run.summary
     out["analyse_s"] = time.perf_counter() - t
     f0 = d.fault_order_used
     out.update({
@@ -190,9 +175,10 @@ def warm_up() -> str:
     """Import what a task needs (numba kernels from their cache, the emulator through its
     entry point) so the first item of each worker is not slower than the others; returns the
     worker's host:pid."""
-    import host.acquire  # noqa: F401
-    import host.cli.diagnose  # noqa: F401
-    from host.rio import backends
+    import orbitrig.analysis.diagnosis  # noqa: F401
+    import orbitrig.host.acquire  # noqa: F401
+    import orbitrig.host.pipeline  # noqa: F401
+    from orbitrig.host.rio import backends
     ep = backends().get("sim")
     try:
         if ep is not None:

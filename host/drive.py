@@ -47,7 +47,7 @@ import can
 import cantools
 import numpy as np
 
-from host.errors import HostError
+from orbitrig.host.errors import HostError
 
 DBC_PATH = Path(__file__).with_name("data") / "drive.dbc"
 RAD_S_PER_RPM = 2.0 * math.pi / 60.0
@@ -192,7 +192,7 @@ class Drive:
 
     @classmethod
     def from_rig(cls, drive: Any, **kwargs: Any) -> Drive:
-        """A Drive for a rig file's ``[drive]`` section (``fpga.rig.Drive``)."""
+        """A Drive for a rig file's ``[drive]`` section (``orbitrig.fpga.rig.Drive``)."""
         return cls(drive.can_interface, drive.can_channel, drive.node_id,
                    getattr(drive, "bitrate", None), **kwargs)
 
@@ -734,7 +734,7 @@ def decode_status_word(word: int) -> dict[str, int]:
 
 
 class DriveHook:
-    """Acquisition hook (``host.acquire.AcquisitionHook`` protocol): records the rig drive's
+    """Acquisition hook (``orbitrig.host.acquire.AcquisitionHook`` protocol): records the rig drive's
     telemetry in ``/drive`` and, with ``speed_rad_s``, ramps to that speed and waits until it has
     settled before the core is armed.
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from calibration.sequence import GLITCH_FRACTION, time_order
-from fpga import words as W
-from fpga.rig import Rig
+from orbitrig.calibration.sequence import GLITCH_FRACTION, time_order
+from orbitrig.fpga import words as W
+from orbitrig.fpga.rig import Rig
 
 #: points (tick, edges so far) kept per channel for counting the others' edges: one every
 #: _STRIDE edges, so the history covers 2^22 edges (11 min of the paper's bench)

@@ -1,16 +1,18 @@
 """Errors of the host package. Each says what to do next.
 
-    OrbitrigError (fpga.errors)
+    OrbitrigError (orbitrig.fpga.errors)
     └── HostError
         ├── ResourceError        the resource name cannot be opened (unknown backend, missing driver)
         ├── FirmwareError        firmware identity/version or bitfile signature mismatch
         ├── AcquisitionError     the acquisition stopped on a fatal condition
-        └── RecordingError       a recording is missing, truncated, foreign or tampered
+        ├── RecordingError       a recording is missing, truncated, foreign or tampered
+        ├── UsageError           an option or argument value is malformed (names the option)
+        └── OutputError          an output file or folder cannot be written (names it)
 """
 
 from __future__ import annotations
 
-from fpga.errors import OrbitrigError
+from orbitrig.fpga.errors import OrbitrigError
 
 
 class HostError(OrbitrigError):
@@ -32,3 +34,13 @@ class AcquisitionError(HostError):
 
 class RecordingError(HostError):
     """A recording cannot be read; the message names the file and dataset."""
+
+
+class UsageError(HostError, ValueError):
+    """An option or argument value is malformed; the message names the option and the form
+    it takes."""
+
+
+class OutputError(HostError):
+    """An output file cannot be written; the message names it (create its folder, or free the
+    name)."""

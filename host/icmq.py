@@ -23,10 +23,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from host import icmq_registers as R
-from host.icmq_bridge import I2CBridge, open_bridge
-from host.icmq_config import SensorConfig, apply_setting, check_reachable
-from host.icmq_errors import ChipReleaseError, I2CNakError, SensorError, VerifyError
+from orbitrig.host import icmq_registers as R
+from orbitrig.host.icmq_bridge import I2CBridge, open_bridge
+from orbitrig.host.icmq_config import SensorConfig, apply_setting, check_reachable
+from orbitrig.host.icmq_errors import ChipReleaseError, I2CNakError, SensorError, VerifyError
 
 def _compare_mask(address: int) -> int:
     # Read-back compares every bit but END, whose read "does not return the chip's state"
@@ -108,7 +108,7 @@ def diff_images(want: bytes, have: bytes) -> list[Difference]:
 
 
 class ICMQ:
-    """One sensor's iC-MQ on an :class:`~host.icmq_bridge.I2CBridge`."""
+    """One sensor's iC-MQ on an :class:`~orbitrig.host.icmq_bridge.I2CBridge`."""
 
     def __init__(self, bridge: I2CBridge, *, device: int = R.CHIP_DEVICE,
                  eeprom: EepromLayout | None = None) -> None:
@@ -335,7 +335,7 @@ def recording_info(config: dict, when: str) -> dict:
 
 
 class SensorConfigHook:
-    """Acquisition hook (``host.acquire.AcquisitionHook`` protocol): reads back the iC-MQ of
+    """Acquisition hook (``orbitrig.host.acquire.AcquisitionHook`` protocol): reads back the iC-MQ of
     every rig sensor that names a ``port`` and stores it with ``writer.set_sensor_config`` —
     at the start (a sensor that cannot be read stops the acquisition before arm: its data could
     not be trusted), and again at the stop (the error registers then tell whether the chip saw

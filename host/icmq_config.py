@@ -28,8 +28,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from host import icmq_registers as R
-from host.icmq_errors import SensorConfigError
+from orbitrig.host import icmq_registers as R
+from orbitrig.host.icmq_errors import SensorConfigError
 
 FORMAT = "orbitrig-icmq"
 VERSION = 1

@@ -1,6 +1,6 @@
 """Errors of the iC-MQ configuration path (bridge, chip, configuration files).
 
-    HostError (host.errors)
+    HostError (orbitrig.host.errors)
     └── SensorError                 anything about a sensor's iC-MQ
         ├── BridgeError             the serial bridge did not deliver a valid answer after retries
         │   └── BridgeTimeoutError  no (complete) answer within the timeout
@@ -12,7 +12,7 @@
 
 from __future__ import annotations
 
-from host.errors import HostError
+from orbitrig.host.errors import HostError
 
 
 class SensorError(HostError):

@@ -34,7 +34,7 @@ ERROR_RAM = range(0x30, 0x34)
 ERROR_BUFFER = range(0x40, 0x44)
 #: Where the EEPROM's CRC-8 check value is kept. Inferred: the datasheet routine covers the 47
 #: bytes 0x00..0x2E and protects "the 0x00 to 0x2F memory"; 0x2F is the next EEPROM byte (in
-#: the chip, 0x2F is the CHPREL ROM). Configurable in ``host.icmq.EepromLayout``.
+#: the chip, 0x2F is the CHPREL ROM). Configurable in ``orbitrig.host.icmq.EepromLayout``.
 EEPROM_CRC_ADDRESS = 0x2F
 
 #: CHPREL codes, datasheet F3 Table 7 (0x00 means "not available").

@@ -29,10 +29,10 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fpga import words as W
-from fpga.errors import RigFileError
-from fpga.rig import Rig
-from host.errors import RecordingError
+from orbitrig.fpga import words as W
+from orbitrig.fpga.errors import RigFileError
+from orbitrig.fpga.rig import Rig
+from orbitrig.host.errors import RecordingError
 
 FORMAT_NAME = "orbitrig-recording"
 FORMAT_VERSION = (1, 0)

@@ -1,7 +1,7 @@
 """Self-contained HTML reports of a diagnosis: one file, images inlined as base64 PNG, no
 external style sheet or script, so it can be mailed or archived with the recording.
 
-``diagnosis_figures`` renders the figures of one or more diagnosed runs (``analysis.plots``);
+``diagnosis_figures`` renders the figures of one or more diagnosed runs (``orbitrig.analysis.plots``);
 ``render_html`` assembles sections of text, tables and figures; ``write_report`` writes the
 file and, on request, the PNGs beside it.
 """
@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import plots
-from analysis.diagnosis import Diagnosis
-from host.errors import HostError
+from orbitrig.analysis import plots
+from orbitrig.analysis.diagnosis import Diagnosis
+from orbitrig.host.errors import HostError
 
 
 class ReportError(HostError):

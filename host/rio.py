@@ -20,10 +20,10 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from fpga.errors import OrbitrigError
-from fpga.registers import DMA_FIFO_NAME, FIRMWARE_ID, FIRMWARE_VERSION
-from fpga.rig import Rig
-from host.errors import FirmwareError, ResourceError
+from orbitrig.fpga.errors import OrbitrigError
+from orbitrig.fpga.registers import DMA_FIFO_NAME, FIRMWARE_ID, FIRMWARE_VERSION
+from orbitrig.fpga.rig import Rig
+from orbitrig.host.errors import FirmwareError, ResourceError
 
 RESOURCE_GROUP = "orbitrig.resources"
 _SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*):(.*)$", re.S)
@@ -99,7 +99,7 @@ class BoardSession:
 
     @property
     def registers(self) -> Any:
-        """``registers[name].read()/.write(v)`` (names of ``fpga.registers.register_map``)."""
+        """``registers[name].read()/.write(v)`` (names of ``orbitrig.fpga.registers.register_map``)."""
         return self.session.registers
 
     @property

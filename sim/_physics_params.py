@@ -8,7 +8,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from sim.errors import PhysicsConfigError
+from orbitrig.sim.errors import PhysicsConfigError
 
 LOADINGS = ("displacement", "force")
 DAMPINGS = ("modal", "rayleigh")

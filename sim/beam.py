@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import linalg
 
-from sim.errors import PhysicsConfigError
+from orbitrig.sim.errors import PhysicsConfigError
 
 DOF_PER_NODE = 6
 X, Y, Z, RX, RY, RZ = range(6)

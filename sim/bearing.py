@@ -2,7 +2,7 @@
 from the rings' relative displacement (paper Eq. 2–7), raceway defects (Eq. 8) and the
 non-radial contact force along the raceway normal (Eq. 9, section 2.4).
 
-The geometry and the characteristic orders come from the rig file's :class:`fpga.rig.Bearing`
+The geometry and the characteristic orders come from the rig file's :class:`orbitrig.fpga.rig.Bearing`
 (``orders()``, ``fault_order()``), so ``sim`` and ``analysis`` use one formula.
 
 Conventions (SI): ``w`` is the displacement of the inner ring relative to the outer ring (m);
@@ -21,10 +21,10 @@ from typing import Callable
 
 import numpy as np
 
-from fpga.rig import Bearing as BearingSpec
-from sim._physics_kernels import (DEFECT_INNER, DEFECT_OUTER, bearing_contact,
+from orbitrig.fpga.rig import Bearing as BearingSpec
+from orbitrig.sim._physics_kernels import (DEFECT_INNER, DEFECT_OUTER, bearing_contact,
                                   bearing_tangent)
-from sim.errors import PhysicsConfigError
+from orbitrig.sim.errors import PhysicsConfigError
 
 #: Hertz load–deflection exponents (paper Eq. 6): point contact 3/2, line contact 10/9.
 EXPONENT = {"ball": 1.5, "roller": 10.0 / 9.0}
@@ -241,7 +241,7 @@ _EMPTY = np.zeros(2)
 
 @dataclass(frozen=True)
 class RollingBearing:
-    """A rolling-element bearing model built on the rig file's :class:`fpga.rig.Bearing`.
+    """A rolling-element bearing model built on the rig file's :class:`orbitrig.fpga.rig.Bearing`.
 
     ``k_b`` (N/m^α) defaults to the geometric value (:func:`ball_contact_stiffness`,
     :func:`roller_contact_stiffness`)."""

@@ -1,8 +1,8 @@
 """``orbitrig simulate SCENARIO.toml -o motion.h5 [--plot PNG]``: the shaft–bearing physics of a
-scenario (``sim.rig``), written to HDF5.
+scenario (``orbitrig.sim.rig``), written to HDF5.
 
 Registered in the ``orbitrig.commands`` entry-point group (host's CLI loads it without
-importing ``sim``). The scenario is read by ``sim.scenario``; its ``[physics]`` table holds the
+importing ``sim``). The scenario is read by ``orbitrig.sim.scenario``; its ``[physics]`` table holds the
 beam model's keys (``docs/physics.md``). The command always runs the beam model, whatever
 ``[motion].model`` says.
 
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import SimError
+from orbitrig.sim.errors import SimError
 
 FORMAT = "orbitrig-motion"
 VERSION = 1
@@ -57,11 +57,11 @@ def _emit(obj: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the subcommand (errors are SimError subclasses, printed by the CLI as one line)."""
-    from sim.rig import build_bench, simulate
+    from orbitrig.sim.rig import build_bench, simulate
     try:
-        from sim.scenario import Scenario
+        from orbitrig.sim.scenario import Scenario
     except ImportError as exc:      # the scenario parser ships with the emulator
-        raise SimError(f"orbitrig simulate needs sim.scenario to read {args.scenario} ({exc})") \
+        raise SimError(f"orbitrig simulate needs orbitrig.sim.scenario to read {args.scenario} ({exc})") \
             from None
 
     sc = Scenario.load(args.scenario)

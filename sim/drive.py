@@ -9,7 +9,7 @@ whoever starts it: ``sim`` does not import ``host``), encoded and decoded with c
   both with the same Counter, every Feedback cycle, and ``Heartbeat`` every Heartbeat cycle
   (cycle times from the DBC).
 
-Dynamics (:mod:`sim.drive_dynamics`, closed form): the setpoint goes through a ramp (the
+Dynamics (:mod:`orbitrig.sim.drive_dynamics`, closed form): the setpoint goes through a ramp (the
 commanded acceleration, or ``max_accel_rpm_s``), and the speed follows the ramp with a first-order
 lag of ``time_constant_s`` (the speed loop's closed-loop response). Torque = J·dω/dt + c·ω while
 powered, 0 when the power stage is off (disabled or faulted), when the shaft coasts down with
@@ -45,8 +45,8 @@ from pathlib import Path
 import can
 import cantools
 
-from sim.drive_dynamics import SpeedPoint, SpeedSegment
-from sim.errors import SimError
+from orbitrig.sim.drive_dynamics import SpeedPoint, SpeedSegment
+from orbitrig.sim.errors import SimError
 
 RAD_S_PER_RPM = 2.0 * math.pi / 60.0
 DISABLED, READY, RUNNING, STOPPING, FAULT = range(5)

@@ -6,10 +6,10 @@ The chain of one emulation step (emulated cycles [now, until)):
 1. the motion source (kinematic or beam) extends the motion window to the step's end;
 2. every angle sensor's material angle is computed exactly at the motion samples (Eq. 11) and
    its quadrature transitions are found at the exact crossing times of its reading
-   (``sim.sensor``), then spaced by the iC-MQ's minimum transition distance and mapped to A/B/Z
-   pin changes at cycle ``ceil(τ·clock_hz)`` (``sim.icmq_model``);
-3. ``fpga.model.CaptureModel.advance`` runs the core over the step with those pin changes, the
-   probes' ADC codes at the cycles the core samples them (``sim.probes``), the scenario's blocked
+   (``orbitrig.sim.sensor``), then spaced by the iC-MQ's minimum transition distance and mapped to A/B/Z
+   pin changes at cycle ``ceil(τ·clock_hz)`` (``orbitrig.sim.icmq_model``);
+3. ``orbitrig.fpga.model.CaptureModel.advance`` runs the core over the step with those pin changes, the
+   probes' ADC codes at the cycles the core samples them (``orbitrig.sim.probes``), the scenario's blocked
    output intervals (faults) and, paced in real time, the free room of the host-side DMA buffer
    as credit, so back-pressure from a slow host is exact;
 4. the delivered words go into the host-side buffer that ``fifos["Words"].read`` serves; ground
@@ -37,16 +37,16 @@ from typing import Any
 import numba
 import numpy as np
 
-from fpga import words as W
-from fpga.model import CaptureModel
-from fpga.registers import DMA_FIFO_NAME, LIVE_REGISTERS
-from fpga.rig import Rig
-from sim import icmq_model as I
-from sim import sensor as S
-from sim.errors import EmulatorError, ScenarioError
-from sim.probes import ProbeBank
-from sim.motion import Motion
-from sim.scenario import Scenario
+from orbitrig.fpga import words as W
+from orbitrig.fpga.model import CaptureModel
+from orbitrig.fpga.registers import DMA_FIFO_NAME, LIVE_REGISTERS
+from orbitrig.fpga.rig import Rig
+from orbitrig.sim import icmq_model as I
+from orbitrig.sim import sensor as S
+from orbitrig.sim.errors import EmulatorError, ScenarioError
+from orbitrig.sim.probes import ProbeBank
+from orbitrig.sim.motion import Motion
+from orbitrig.sim.scenario import Scenario
 
 try:  # the nifpga status classes need no NI driver; the emulator raises the same ones
     from nifpga import status as _ni_status
@@ -69,7 +69,7 @@ _TRUTH_BUFFER_S = 120.0   # truth kept for a host that does not drain it (then d
 
 # --- the motion window -------------------------------------------------------------------
 class MotionWindow:
-    """Samples of a :class:`sim.motion.MotionSource` on its uniform grid k·dt, kept from a
+    """Samples of a :class:`orbitrig.sim.motion.MotionSource` on its uniform grid k·dt, kept from a
     movable start index: θ0, ω, X, vX, Y, vY (velocities by central differences when the source
     does not give them, so a sample is usable once its successor has arrived)."""
 
@@ -276,7 +276,7 @@ class Emulation:
 
     def signature(self) -> dict[str, np.ndarray]:
         """Truth signature per sensor (rad per edge of one revolution, see
-        :meth:`sim.sensor.AngleSensor.signature`)."""
+        :meth:`orbitrig.sim.sensor.AngleSensor.signature`)."""
         mode = self.rig.capture.edge_mode
         return {s.name: s.signature(q, mode) for s, q in zip(self.sensors, self._initial)}
 
@@ -931,7 +931,7 @@ def _parse_pace(pace: str | float) -> float | None:
 def _signature(cfg: Any) -> str:
     """The emulated bitfile's signature: 32 upper-case hex digits derived from the firmware
     identity and build generics (what ``nifpga.Bitfile(...).signature`` looks like)."""
-    from fpga.registers import FIRMWARE_ID, FIRMWARE_VERSION
+    from orbitrig.fpga.registers import FIRMWARE_ID, FIRMWARE_VERSION
     text = f"orbitrig-emulated {FIRMWARE_ID:08X} {FIRMWARE_VERSION} {cfg.n_digital} " \
            f"{cfg.n_analog} {cfg.clock_hz} {cfg.fifo_depth}"
     return hashlib.sha256(text.encode()).hexdigest()[:32].upper()

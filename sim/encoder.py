@@ -16,7 +16,7 @@ and therefore seen by every sensor:
   Fig. 17a;
 * **eccentricity**: the ring's magnetic centre is off the shaft axis by ``eccentricity_m`` in
   the ring direction ``eccentricity_deg``; it moves the ring relative to the sensors once per
-  revolution, which the sensor geometry (``sim.sensor``) turns into a once-per-revolution angle
+  revolution, which the sensor geometry (``orbitrig.sim.sensor``) turns into a once-per-revolution angle
   error, different for each sensor.
 
 The first two form σ(α), the ring's **field-angle error**: a sensor reading material angle α
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.errors import ModelError
+from orbitrig.sim.errors import ModelError
 
 #: defaults (assumptions, no source gives them for the paper's ring; see docs/emulator.md)
 DEFAULT_SIGNATURE_RMS_RAD = 3e-4      # ≈ 0.017°, 0.6 % of a 48-pole-pair pole pitch

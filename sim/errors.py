@@ -16,7 +16,7 @@ Other ``sim`` modules (the emulator, the scenario parser) add their own subclass
 
 from __future__ import annotations
 
-from fpga.errors import OrbitrigError
+from orbitrig.fpga.errors import OrbitrigError
 
 
 class SimError(OrbitrigError):

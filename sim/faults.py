@@ -27,7 +27,7 @@ hook                                where it acts (and the faults it is meant fo
 ==================================  ==============================================================
 
 Every fault is deterministic (seeded) and independent of how the emulator cuts time into steps,
-so ``sim.emulator.generate_words`` gives the stream a host must record (docs/reliability.md).
+so ``orbitrig.sim.emulator.generate_words`` gives the stream a host must record (docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from fpga.registers import FIRMWARE_VERSION, firmware_version_word
-from sim.errors import ScenarioError
+from orbitrig.fpga.registers import FIRMWARE_VERSION, firmware_version_word
+from orbitrig.sim.errors import ScenarioError
 
 _T60 = 1 << 60
 

@@ -30,7 +30,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from sim.errors import SimError
+from orbitrig.sim.errors import SimError
 
 CHIP_DEVICE = 0x55
 EEPROM_DEVICE = 0x50

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from sim.errors import ModelError
+from orbitrig.sim.errors import ModelError
 
 DEFAULT_SENSING_PERIODS = 2        # an AMR bridge sees two field periods per pole pair
 DEFAULT_HYSTERESIS_DEG = 0.7       # electrical degrees of the sensing period (assumption)

@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from sim.errors import ModelError
-from sim.kinematic import ResonantNoise
-from sim.sensor import _U1, _mix, _prefetch, motion_value, normal_table
+from orbitrig.sim.errors import ModelError
+from orbitrig.sim.kinematic import ResonantNoise
+from orbitrig.sim.sensor import _U1, _mix, _prefetch, motion_value, normal_table
 
 DEFAULT_RUNOUT_M = (2e-6, 0.8e-6, 0.4e-6)
 DEFAULT_NOISE_M = 0.05e-6

@@ -3,7 +3,7 @@ bearings with a raceway defect, driven at a set speed; ``simulate`` gives the sh
 
 Model (details and the reasons for every assumption in ``docs/physics.md``):
 
-* shaft: :class:`sim.beam.Beam` (10 nodes, 6 dofs per node, paper section 2.1);
+* shaft: :class:`orbitrig.sim.beam.Beam` (10 nodes, 6 dofs per node, paper section 2.1);
 * bearings: every ``[[bearing]]`` of the rig at its ``position_m``; the ring that rotates
   (``rotating_ring``) is carried by the shaft, the other one by a housing. Main bearings' housings
   are rigid. The test bearings' fixed rings sit in the loading frame: with ``loading =
@@ -12,7 +12,7 @@ Model (details and the reasons for every assumption in ``docs/physics.md``):
   on to the main bearings (the shaft bends, as the paper says); with ``loading = "force"`` (the
   paper's Eq. 1 literally: only the shaft has dofs) the housing is at the nominal centre and the
   opposite load acts on the shaft at the test bearing, which reacts it;
-* contact forces: :mod:`sim.bearing` (Eq. 2–9), with the defect on one bearing;
+* contact forces: :mod:`orbitrig.sim.bearing` (Eq. 2–9), with the defect on one bearing;
 * gravity along ``gravity_deg`` in the sensors' frame; the radial load along ``radial_load_deg``;
 * drive: a motor (inertia, PI speed loop) coupled to the shaft by a torsional coupling, or an
   imposed angle Ω t through the coupling, so torque disturbances appear as speed variations;
@@ -23,7 +23,7 @@ relative to the static equilibrium u0, so the state stays small; the gyroscopic 
 set speed. The equations are projected on the modes of the bench linearised at u0 (bearings'
 tangent stiffness included) up to ``mode_cutoff_hz``; the bearings' nonlinear forces are
 evaluated exactly at every stage (numba) and the reduced system is integrated with an adaptive
-Dormand–Prince 5(4) scheme in numba (``sim._physics_kernels``). Keeping every mode gives the
+Dormand–Prince 5(4) scheme in numba (``orbitrig.sim._physics_kernels``). Keeping every mode gives the
 full finite-element model (``full=True``), which ``bench/sim.py`` uses as the reference.
 """
 
@@ -36,13 +36,13 @@ from typing import Callable
 import numpy as np
 from scipy import linalg
 
-from fpga.rig import Rig
-from sim._physics_kernels import dopri5, etdrk4
-from sim._physics_params import PhysicsParams, check_defect_table
-from sim.beam import RZ, Beam, Disk, Material
-from sim.bearing import Defect, RollingBearing
-from sim.errors import IntegrationError, PhysicsConfigError
-from sim.motion import Motion
+from orbitrig.fpga.rig import Rig
+from orbitrig.sim._physics_kernels import dopri5, etdrk4
+from orbitrig.sim._physics_params import PhysicsParams, check_defect_table
+from orbitrig.sim.beam import RZ, Beam, Disk, Material
+from orbitrig.sim.bearing import Defect, RollingBearing
+from orbitrig.sim.errors import IntegrationError, PhysicsConfigError
+from orbitrig.sim.motion import Motion
 
 #: SKF's constant coefficients of friction μ for the simplified friction torque M = ½ μ P d
 #: (SKF rolling bearings catalogue, "Estimating the frictional moment"): double-row angular
@@ -176,7 +176,7 @@ class Bench:
         return simulate(self, duration_s, **kw)
 
     def motion_source(self, **kw) -> PhysicsMotionSource:
-        """A chunked :class:`sim.motion.MotionSource` of this bench (see PhysicsMotionSource)."""
+        """A chunked :class:`orbitrig.sim.motion.MotionSource` of this bench (see PhysicsMotionSource)."""
         return PhysicsMotionSource(self, **kw)
 
 
@@ -864,7 +864,7 @@ def _contact_series(bench: Bench, t: np.ndarray, ub: np.ndarray) -> dict:
 
 def _loads_loop(t, ub, sign, hous, omega, n_el, n_rows, cphi, sphi, k_b, alpha, clr, ftf, phase,
                 g, tc, ts, arr):
-    from sim._physics_kernels import loads_series
+    from orbitrig.sim._physics_kernels import loads_series
     loads_series(t, np.ascontiguousarray(ub), sign, hous, omega, n_el, n_rows, cphi, sphi, k_b,
                  alpha, clr, ftf, phase, g, tc, ts, arr)
 
@@ -881,7 +881,7 @@ def _progress(enabled: bool, total_s: float):
 
 
 class PhysicsMotionSource:
-    """The bench as a :class:`sim.motion.MotionSource`: the integrator state is carried from
+    """The bench as a :class:`orbitrig.sim.motion.MotionSource`: the integrator state is carried from
     chunk to chunk, so a long recording streams with bounded memory.
 
     ``advance(t_end)`` returns the samples from the previous chunk's last one (shared) to the

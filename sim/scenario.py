@@ -1,14 +1,14 @@
 """Emulation scenarios: a rig file plus what the emulator needs to play it.
 
-A scenario (TOML) is a rig file (``fpga.rig``, validated by ``Rig.from_toml``) with extra keys in
+A scenario (TOML) is a rig file (``orbitrig.fpga.rig``, validated by ``Rig.from_toml``) with extra keys in
 the rig's own sections and these extra sections (reference: ``docs/emulator.md``):
 
 * ``[run]``: duration_s, speed_rpm or speed_profile = [[t_s, rpm], …], speed_fluctuation,
   fluctuation_band_hz, seed, truth_rate_hz;
 * ``[motion]``: model = "kinematic" | "beam", and the kinematic motion's parameters;
 * ``[defect]``: bearing, ring, angle_deg, width_m, depth_m, profile (absent: healthy);
-* ``[faults]``: injected hardware faults (``sim.faults``);
-* ``[physics]``: the beam model's parameters (validated by ``sim.rig``).
+* ``[faults]``: injected hardware faults (``orbitrig.sim.faults``);
+* ``[physics]``: the beam model's parameters (validated by ``orbitrig.sim.rig``).
 
 Extra keys of the rig sections: ``[encoder]`` signature_rms_rad, seed, distortion_rad,
 eccentricity_m, eccentricity_deg; ``[[sensor]]`` the interpolator and sin/cos error keys;
@@ -31,16 +31,16 @@ from typing import Any
 
 import numpy as np
 
-from fpga.errors import RigFileError
-from fpga.model import CoreConfig
-from fpga.rig import Bearing, Rig
-from sim import encoder as E
-from sim import icmq_model as I
-from sim import kinematic as KM
-from sim import probes as P
-from sim.errors import ModelError, ScenarioError
-from sim.faults import FaultSet, parse_faults
-from sim.sensor import AngleSensor, SensorErrors
+from orbitrig.fpga.errors import RigFileError
+from orbitrig.fpga.model import CoreConfig
+from orbitrig.fpga.rig import Bearing, Rig
+from orbitrig.sim import encoder as E
+from orbitrig.sim import icmq_model as I
+from orbitrig.sim import kinematic as KM
+from orbitrig.sim import probes as P
+from orbitrig.sim.errors import ModelError, ScenarioError
+from orbitrig.sim.faults import FaultSet, parse_faults
+from orbitrig.sim.sensor import AngleSensor, SensorErrors
 
 _F, _I, _S, _FL = "number", "integer", "string", "list of numbers"
 _REQ = object()
@@ -412,7 +412,7 @@ class Scenario:
             seed=self._stream_seed("motion") & 0xFFFFFFFF)
 
     def motion_source(self) -> Any:
-        """A fresh :class:`sim.motion.MotionSource` for ``[motion].model``."""
+        """A fresh :class:`orbitrig.sim.motion.MotionSource` for ``[motion].model``."""
         if self.motion["model"] == "kinematic":
             return KM.KinematicMotion(self.kinematic_params())
         return _beam_source(self)
@@ -424,11 +424,11 @@ class Scenario:
 
 
 def _beam_source(sc: Scenario) -> Any:
-    """The physics motion (issue 3's ``sim.rig.motion_source``) for ``[motion] model = "beam"``,
+    """The physics motion (issue 3's ``orbitrig.sim.rig.motion_source``) for ``[motion] model = "beam"``,
     built from the rig, the raw ``[defect]`` and ``[physics]`` tables and the run's speed. Its
     errors name the file and the key (each is a ``SimError``)."""
     try:
-        from sim import rig as physics
+        from orbitrig.sim import rig as physics
     except ImportError:
         physics = None
     builder = getattr(physics, "motion_source", None) if physics is not None else None

@@ -11,7 +11,7 @@ With that convention a point fixed to the ring is at the frame angle ``α − θ
 revolution feature at ring angle β (eccentricity, runout) points along ``β − θ0``.
 
 **Reading.** ``m_k = α_k + S_k(α_k) + n_k(t)`` (rad), where ``S_k(α) = σ(α) + ε_k(α + σ(α))``
-holds the ring's field-angle error σ (``sim.encoder``) and the sensor's own interpolation error
+holds the ring's field-angle error σ (``orbitrig.sim.encoder``) and the sensor's own interpolation error
 ε_k: the sensing element gives ``sin = (1+g)·sin(ψ+φ) + o_s`` and ``cos = cos ψ + o_c`` of the
 electrical angle ``ψ = n_s·P·(α + σ)`` (``n_s`` sensing periods per pole pair, 2 for AMR), and
 ``ε = (atan2(sin, cos) − ψ)/(n_s·P)`` is periodic in the pole pitch. ``S_k`` is tabulated over
@@ -22,7 +22,7 @@ knots every ``1/(2·noise_bandwidth_hz)`` (at most), linear in between.
 **Crossing times.** The motion is the cubic Hermite interpolant of its samples (θ0 with ω, X and
 Y with their velocities), so the reading is a continuous function of time. The tracker walks a
 time grid (the motion grid, subdivided when the speed or the noise bandwidth needs it), and for
-every switching level of the interpolator (``sim.icmq_model``) between two grid points it finds
+every switching level of the interpolator (``orbitrig.sim.icmq_model``) between two grid points it finds
 the crossing time by safeguarded Newton iterations on that continuous reading (start: the cubic
 through the grid values and slopes; stop below 1e-12 s). The grid only brackets: crossings are
 exact as long as the reading does not rise past a switching level *and* fall back past the
@@ -40,9 +40,9 @@ import numpy as np
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from sim.encoder import Ring
-from sim.errors import ModelError
-from sim.icmq_model import Interpolator
+from orbitrig.sim.encoder import Ring
+from orbitrig.sim.errors import ModelError
+from orbitrig.sim.icmq_model import Interpolator
 
 TABLE_NODES_PER_POLE = 512
 _TOL_S = 1e-12              # crossing-time tolerance (s); 8e-5 ticks at 80 MHz

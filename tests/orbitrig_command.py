@@ -9,4 +9,4 @@ from pathlib import Path
 
 _SCRIPT = Path(sys.executable).with_name("orbitrig")
 ORBITRIG = [str(_SCRIPT)] if _SCRIPT.exists() else [
-    sys.executable, "-c", "import sys; from host.cli import main; sys.exit(main())"]
+    sys.executable, "-c", "import sys; from orbitrig.host.cli import main; sys.exit(main())"]

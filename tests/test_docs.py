@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from fpga import rig as R
+from orbitrig.fpga import rig as R
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -33,7 +33,7 @@ def test_cli_reference_is_up_to_date():
 
 
 def test_cli_reference_covers_every_command_and_option():
-    from host.cli import build_parser
+    from orbitrig.host.cli import build_parser
     text = (DOCS / "cli-reference.md").read_text(encoding="utf-8")
     parser = build_parser()
     sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")

@@ -26,13 +26,11 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from analysis import plots  # noqa: E402
-from host.acquire import acquire  # noqa: E402
-from host.campaign_report import group, harmonics_figure, indicator_figure, separation  # noqa: E402
-from host.campaign_task import diagnosis_args  # noqa: E402
-from host.cli.diagnose import diagnose_arrays  # noqa: E402
-from host.cli.orbit import read_recording  # noqa: E402
-from host.rio import open_session  # noqa: E402
+from orbitrig.analysis import plots  # noqa: E402
+from orbitrig.host.acquire import acquire  # noqa: E402
+from orbitrig.host.campaign_report import group, harmonics_figure, indicator_figure, separation  # noqa: E402
+from orbitrig.host.pipeline import diagnose  # noqa: E402
+from orbitrig.host.rio import open_session  # noqa: E402
 
 BEARINGS = ["healthy", "1.8 mm", "2.8 mm", "6 mm"]
 UM = 1e6
@@ -46,9 +44,8 @@ def rediagnose(results: Path, df: pd.DataFrame, item: str, tmp: Path):
     rec = tmp / f"{item}.h5"
     with open_session(f"sim:{results / 'scenarios' / f'{item}.toml'}", pace="fast") as board:
         acquire(board, rec, quiet=True, handle_signals=False)
-    args = diagnosis_args({})
-    args.calibration = ref["calibration_table"]
-    d, out, _ = diagnose_arrays(read_recording(rec), args)
+    run = diagnose(rec, ref["calibration_table"])
+    d, out = run.diagnosis, run.summary
     if not math.isclose(out["semi_major_axis_m"], row["angle_L_m"], rel_tol=1e-6):
         print(f"{item}: L = {out['semi_major_axis_m']:.6g} m now, {row['angle_L_m']:.6g} m in "
               "the study (the code changed since it ran)", file=sys.stderr)

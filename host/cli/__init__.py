@@ -24,7 +24,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from fpga.errors import OrbitrigError
+from orbitrig.fpga.errors import OrbitrigError
 
 
 def build_parser() -> argparse.ArgumentParser:

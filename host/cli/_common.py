@@ -1,4 +1,6 @@
-"""Helpers shared by the subcommands: JSON output and the example files."""
+"""Helpers shared by the subcommands: JSON output, output-file checks and the example files.
+
+Only the standard library at import time: building the parser must stay quick."""
 
 from __future__ import annotations
 
@@ -7,10 +9,12 @@ import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from orbitrig.host.errors import OutputError
 
 
 def _plain(obj: Any) -> Any:
+    import numpy as np
+
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -24,7 +28,7 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-def emit_json(obj: dict) -> None:
+def emit_json(obj: dict[str, Any]) -> None:
     """Print one JSON object on one line (the last line of the command's output)."""
     print(json.dumps(_plain(obj), sort_keys=False), flush=True)
 
@@ -35,3 +39,24 @@ def examples_dir() -> Path:
     if env:
         return Path(env)
     return Path(__file__).resolve().parents[2] / "examples"
+
+
+def check_output(path: str | Path | None, option: str) -> None:
+    """Fail before the long steps when an output file cannot be created (missing folder)."""
+    if path is None:
+        return
+    parent = Path(path).expanduser().resolve().parent
+    if not parent.is_dir():
+        raise OutputError(f"{option} {path}: folder {parent} does not exist; create it first")
+    if Path(path).is_dir():
+        raise OutputError(f"{option} {path}: is a folder; give a file name")
+
+
+def save_png(path: str | Path, png: bytes) -> Path:
+    """Write PNG bytes, with a one-line error naming the file."""
+    p = Path(path)
+    try:
+        p.write_bytes(png)
+    except OSError as exc:
+        raise OutputError(f"{p}: cannot write the plot ({exc.strerror})") from None
+    return p

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import argparse
 
-from host.drive import RAD_S_PER_RPM, DriveError, DriveHook
-from host.icmq import SensorConfigHook
+from orbitrig.host.drive import RAD_S_PER_RPM, DriveError, DriveHook
+from orbitrig.host.icmq import SensorConfigHook
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -15,11 +15,11 @@ import argparse
 import tomllib
 from pathlib import Path
 
-from fpga.rig import Rig
-from host.acquire import AcquisitionSummary, record
-from host.cli import _devices
-from host.cli._common import emit_json
-from host.errors import AcquisitionError
+from orbitrig.fpga.rig import Rig
+from orbitrig.host.acquire import AcquisitionSummary, record
+from orbitrig.host.cli import _devices
+from orbitrig.host.cli._common import emit_json
+from orbitrig.host.errors import AcquisitionError
 
 
 def _positive(text: str) -> float:

@@ -12,17 +12,15 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+from orbitrig.calibration.defaults import KNOTS_PER_REV
+from orbitrig.host.cli._common import emit_json
+from orbitrig.host.errors import OutputError
 
-from calibration.errors import EstimationError
-from calibration.procedure import (EdgeArrays, compare_with_truth, count_order,
-                                   estimate_from_edges, make_table, residual_figures)
-from calibration.signature import KNOTS_PER_REV
-from calibration.table import file_sha256
-from host.cli._common import emit_json
-from host.cli.orbit import recording_notes
-from host.recording import Recording
+if TYPE_CHECKING:
+    from orbitrig.calibration.signature import SignatureEstimate
+    from orbitrig.fpga.rig import Rig
 
 #: speed ratio (max/min over the recording) above which the operator is warned
 SPEED_WARN_RATIO = 1.10
@@ -57,61 +55,39 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from orbitrig.host import pipeline
+
     out = Path(args.output)
     if out.exists() and out.is_dir():
-        raise EstimationError(f"{out}: is a directory; give the calibration table's file name")
-    with Recording.open(args.recording) as rec:
-        rig = rec.rig
-        names = rec.sensors if not args.sensors else [x.strip() for x in args.sensors.split(",")]
-        for n in names:
-            if n not in rec.sensors:
-                raise EstimationError(f"{rec.path}: no sensor '{n}' (has: "
-                                      f"{', '.join(rec.sensors)})")
-        edges = {}
-        for n in names:
-            e = rec.edges(n)
-            edges[n] = EdgeArrays(e.tick, e.level, e.seq)
-        gaps = {n: rec.gaps(n) for n in names}
-        gap_summary, notes = recording_notes(rec)
-        truth = rec.truth
-        start_tick, clock_hz = rec.start_tick, rec.clock_hz
-        path = rec.path
-    direction = None if args.direction == "auto" else int(args.direction)
-    est = estimate_from_edges(rig, edges, start_tick, clock_hz, method=args.method, gaps=gaps,
-                              direction=direction, knots_per_rev=args.knots_per_rev,
-                              window=args.window, check_period=not args.no_period_check)
-    table = make_table(est, rig, source_file=Path(path).name, source_sha256=file_sha256(path),
-                       orbitrig_version=_version())
-    table.save(out)
-    figures = residual_figures(est)
-    figures["edges"] = est.figures.get("edges", {})
-    errors = None
-    if truth is not None and truth.signature:
-        errors = compare_with_truth(est, truth.signature)
-    warnings = notes + _warnings(est)
+        raise OutputError(f"{out}: is a directory; give the calibration table's file name")
+    names = None if not args.sensors else [x.strip() for x in args.sensors.split(",")]
+    arrays = pipeline.read_recording(args.recording, sensors=names, probes=False)
+    options = pipeline.CalibrationOptions(
+        method=args.method, direction=None if args.direction == "auto" else int(args.direction),
+        knots_per_rev=args.knots_per_rev, window=args.window,
+        check_period=not args.no_period_check)
+    cal = pipeline.calibrate(arrays, options)
+    cal.table.save(out)
+    est = cal.estimate
+    figures = cal.summary()
+    errors = cal.truth_errors()
+    warnings = arrays.notes + _warnings(est)
     if args.plot:
+        truth = arrays.truth
         _plot(args.plot, est, truth.signature if truth is not None else None)
     if args.json:
-        doc = {"output": str(out), "recording": str(path), **figures, "gaps": gap_summary,
-               "warnings": warnings}
+        doc = {"output": str(out), "recording": str(arrays.path), **figures,
+               "gaps": arrays.gap_summary, "warnings": warnings}
         if errors:
             doc["truth_error_rms_rad"] = {k: v["rms_rad"] for k, v in errors.items()}
             doc["residual_rms_rad"] = max(v["rms_rad"] for v in errors.values())
         emit_json(doc)
     else:
-        _print(out, path, rig, figures, errors, warnings)
+        _print(out, arrays.path, arrays.rig, figures, errors, warnings)
     return 0
 
 
-def _version() -> str:
-    try:
-        from importlib.metadata import version
-        return version("orbitrig")
-    except Exception:  # noqa: BLE001 - metadata missing in an uninstalled tree
-        return ""
-
-
-def _warnings(est) -> list[str]:
+def _warnings(est: SignatureEstimate) -> list[str]:
     w = []
     lo, hi = est.speed_rpm
     if lo > 0 and hi / lo > SPEED_WARN_RATIO:
@@ -131,7 +107,7 @@ def _urad(x: float | None) -> str:
     return "-" if x is None else f"{x * 1e6:9.3f}"
 
 
-def _print(out: Path, path: object, rig, fig: dict, errors: dict | None,
+def _print(out: Path, path: object, rig: Rig, fig: dict[str, Any], errors: dict[str, Any] | None,
            warnings: list[str]) -> None:
     lo, hi = fig["speed_rpm"]
     print(f"{path}: {fig['method']} calibration of encoder {rig.encoder.serial or '-'} "
@@ -167,8 +143,12 @@ def _print(out: Path, path: object, rig, fig: dict, errors: dict | None,
     print(f"wrote {out}")
 
 
-def _plot(png: str, est, truth: dict | None) -> None:
+def _plot(png: str, est: SignatureEstimate, truth: dict[str, Any] | None) -> None:
     import matplotlib
+    import numpy as np
+
+    from orbitrig.calibration.procedure import count_order
+    from orbitrig.calibration.signature import remove_low_orders
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -183,7 +163,6 @@ def _plot(png: str, est, truth: dict | None) -> None:
         axes[1].axhline(uspec * 1e6, color=line.get_color(), ls=":", lw=0.8)
         if truth and name in truth:
             tc = count_order(s.corrections, s.origin_count, s.direction)
-            from calibration.signature import remove_low_orders
             err = remove_low_orders(tc) - remove_low_orders(truth[name])
             axes[2].plot(np.arange(err.size), err * 1e6, lw=0.7, label=name)
     axes[0].set(xlabel="table edge", ylabel="correction (µrad)",
@@ -200,6 +179,6 @@ def _plot(png: str, est, truth: dict | None) -> None:
     try:
         fig.savefig(png, dpi=110)
     except OSError as exc:
-        raise EstimationError(f"{png}: cannot write the plot ({exc.strerror})") from None
+        raise OutputError(f"{png}: cannot write the plot ({exc.strerror})") from None
     finally:
         plt.close(fig)

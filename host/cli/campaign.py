@@ -20,8 +20,8 @@ from rich.markup import escape
 from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                            TimeRemainingColumn)
 
-from host.campaign import CampaignError, finish, plan_campaign, run_campaign
-from host.cli._common import emit_json
+from orbitrig.host.campaign import CampaignError, finish, plan_campaign, run_campaign
+from orbitrig.host.cli._common import emit_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -16,20 +16,16 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
-from rich.table import Table
+from orbitrig.host.cli._common import emit_json, examples_dir
+from orbitrig.host.cli.diagnose import add_diagnosis_args, diagnosis_options
+from orbitrig.host.errors import HostError
 
-from calibration.procedure import estimate_from_edges, make_table
-from calibration.table import file_sha256
-from host.acquire import acquire
-from host.cli._common import emit_json, examples_dir
-from host.cli.diagnose import add_diagnosis_args, diagnose_arrays
-from host.cli.orbit import read_recording
-from host.errors import HostError
-from host.report import Run, diagnosis_report
-from host.rio import open_session
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from orbitrig.calibration.table import CalibrationTable
 
 SCENARIOS = (("healthy", "paper-bench-healthy.toml"), ("defect", "paper-bench.toml"))
 
@@ -44,9 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seconds to acquire per run (default: the scenario's, 10 s)")
     p.add_argument("--json", action="store_true", help="print one JSON object of the results")
     add_diagnosis_args(p)
-    p.set_defaults(func=run, calibration=None, ignore_serial=False, exact=False,
-                   interpolation="cubic", rate=None)
-    return None
+    p.set_defaults(func=run)
 
 
 class _Steps:
@@ -73,23 +67,31 @@ class _Steps:
         return out
 
 
-def _acquire(scenario: Path, out: Path, duration: float | None) -> dict:
+def _acquire(scenario: Path, out: Path, duration: float | None) -> dict[str, Any]:
+    from orbitrig.host.acquire import acquire
+    from orbitrig.host.rio import open_session
+
     with open_session(f"sim:{scenario}", pace="fast") as board:
         summary = acquire(board, out, duration_s=duration, quiet=True, overwrite=True)
     return summary.to_dict()
 
 
-def _calibrate(recording: Path, out: Path) -> tuple[Any, str]:
-    arrays = read_recording(recording)
-    est = estimate_from_edges(arrays.rig, arrays.edges, arrays.start_tick, arrays.clock_hz,
-                              method="joint", gaps=arrays.gaps)
-    table = make_table(est, arrays.rig, source_file=recording.name,
-                       source_sha256=file_sha256(recording))
-    table.save(out)
-    return table, f"{out.name} (joint method, from the healthy run, {est.revolutions} revolutions)"
+def _calibrate(recording: Path, out: Path) -> tuple[CalibrationTable, str]:
+    from orbitrig.host import pipeline
+
+    cal = pipeline.calibrate(recording, pipeline.CalibrationOptions(method="joint"))
+    cal.table.save(out)
+    return cal.table, (f"{out.name} (joint method, from the healthy run, "
+                       f"{cal.estimate.revolutions} revolutions)")
 
 
 def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from orbitrig.host import pipeline
+    from orbitrig.host.report import Run, diagnosis_report
+
+    options = diagnosis_options(args)
     console = None if args.json else Console(highlight=False)
     outdir = Path(args.output)
     try:
@@ -114,22 +116,20 @@ def run(args: argparse.Namespace) -> int:
     cal_path = outdir / "calibration.json"
     table, cal_text = steps.run("calibrate", "calibrate the encoder on the healthy run",
                                 _calibrate, recs["healthy"], cal_path)
-    results: dict[str, tuple] = {}
+    results: dict[str, pipeline.DiagnosisRun] = {}
 
     def _diagnose_both() -> None:
         for name in recs:
-            arrays = read_recording(recs[name])
-            args.calibration = str(cal_path)
-            results[name] = (arrays, *diagnose_arrays(arrays, args))
+            results[name] = pipeline.diagnose(recs[name], str(cal_path), options)
 
     steps.run("diagnose", "reconstruct the orbits and diagnose both runs", _diagnose_both)
     report = outdir / "report.html"
-    runs = [Run(name, results[name][1], results[name][3]) for name in recs]
+    runs = [Run(name, results[name].diagnosis, results[name].facts) for name in recs]
     written = steps.run("report", "write the report and figures", diagnosis_report, report,
                         "orbitrig demo: the paper's bench, healthy and 2.8 mm defect", runs,
                         source="orbitrig emulator", png_dir=outdir)
     steps.n += 1
-    summary = {name: results[name][2] for name in recs}
+    summary = {name: results[name].summary for name in recs}
     h, d = summary["healthy"], summary["defect"]
     verdict = {
         "ordered_by_L": d["semi_major_axis_m"] > h["semi_major_axis_m"],
@@ -151,7 +151,10 @@ def _um(v: float) -> str:
     return f"{v * 1e6:.3f} µm"
 
 
-def _print_summary(console: Console, s: dict, verdict: dict, written: list, steps: _Steps) -> None:
+def _print_summary(console: Console, s: dict[str, Any], verdict: dict[str, Any],
+                   written: list[Path], steps: _Steps) -> None:
+    from rich.table import Table
+
     t = Table(title=f"[{steps.n}/{steps.total}] summary")
     for col, just in (("figure", "left"), ("healthy", "right"), ("defect 2.8 mm", "right"),
                       ("truth", "right")):

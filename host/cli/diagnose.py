@@ -15,46 +15,20 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
-from analysis.diagnosis import Diagnosis, Settings, compare_with_truth, diagnose
-from analysis.errors import AnalysisError
-from fpga.rig import Bearing, Rig
-from host.cli._common import emit_json
-from host.cli.orbit import (OutputError, RecordingArrays, add_calibration_args, calibrate, orbit_of,
-                            probes_of, read_recording, speed_rpm)
-from host.report import Run, diagnosis_images, diagnosis_report, save_images
+from orbitrig.host.cli._common import emit_json
+from orbitrig.host.cli.orbit import add_calibration_args, orbit_options
+from orbitrig.host.errors import OutputError
 
+if TYPE_CHECKING:
+    from orbitrig.analysis.diagnosis import Diagnosis
+    from orbitrig.host.pipeline import DiagnosisOptions
 
-class UsageError(AnalysisError):
-    """A command-line value is malformed; the message names the option."""
-
-
-def parse_band(text: str, option: str) -> tuple[float, float]:
-    """``LO:HI`` in Hz."""
-    try:
-        lo, hi = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise UsageError(f"{option} {text!r}: give a band as LO:HI in Hz, e.g. 380:460") from None
-    if not 0 < lo < hi:
-        raise UsageError(f"{option} {text!r}: need 0 < LO < HI")
-    return lo, hi
-
-
-def parse_harmonics(text: str) -> tuple[int, ...]:
-    """``2-10`` or ``2,3,5``."""
-    try:
-        if "-" in text:
-            a, b = (int(x) for x in text.split("-"))
-            ks = tuple(range(a, b + 1))
-        else:
-            ks = tuple(int(x) for x in text.split(","))
-    except ValueError:
-        raise UsageError(f"--harmonics {text!r}: give a range like 2-10 or a list like 2,3,5") \
-            from None
-    if not ks or min(ks) < 1:
-        raise UsageError(f"--harmonics {text!r}: harmonics are whole numbers >= 1")
-    return ks
+#: the options of add_diagnosis_args, by their argparse names
+DIAGNOSIS_DESTS = ("bearing", "ring", "fault_order", "search_halfwidth", "fault_method",
+                   "harmonics", "samples_per_rev", "segment_revs", "probe_notch", "orbit_notch",
+                   "no_probes")
 
 
 def add_diagnosis_args(p: argparse.ArgumentParser) -> None:
@@ -85,129 +59,11 @@ def add_diagnosis_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--no-probes", action="store_true", help="leave the probes out")
 
 
-def bearing_of(rig: Rig, name: str | None) -> Bearing:
-    """The bearing to diagnose."""
-    if name:
-        for b in rig.bearings:
-            if b.name == name:
-                return b
-        raise UsageError(f"--bearing {name}: the rig has no [[bearing]] of that name (has: "
-                         f"{', '.join(b.name for b in rig.bearings) or 'none'})")
-    b = rig.test_bearing()
-    if b is None:
-        raise UsageError(f"{rig.source}: no [[bearing]] with role = \"test\"; pass --bearing NAME")
-    return b
+def diagnosis_options(args: argparse.Namespace) -> DiagnosisOptions:
+    """The diagnosis options of a parsed command line (malformed values: ``UsageError``)."""
+    from orbitrig.host.pipeline import DiagnosisOptions
 
-
-def settings_of(rig: Rig, args: argparse.Namespace) -> tuple[Settings, Bearing, str]:
-    """Diagnosis settings from the rig and the options; also the bearing and the ring."""
-    b = bearing_of(rig, args.bearing)
-    ring = args.ring or ("inner" if b.rotating_ring == "outer" else "outer")
-    f0 = args.fault_order if args.fault_order is not None else b.fault_order(ring)
-    if not f0 > 0:
-        raise UsageError(f"--fault-order {f0}: must be > 0")
-    method: str | int = args.fault_method
-    if method != "comb":
-        try:
-            method = int(method)
-        except ValueError:
-            raise UsageError(f"--fault-method {method!r}: comb or a harmonic number") from None
-    notch_p: Any = "auto"
-    if args.probe_notch:
-        if args.probe_notch == ["none"]:
-            notch_p = ()
-        elif args.probe_notch != ["auto"]:
-            notch_p = tuple(parse_band(x, "--probe-notch") for x in args.probe_notch)
-    s = Settings(fault_order=f0, n_elements=b.n_elements, samples_per_rev=args.samples_per_rev,
-                 search_halfwidth=args.search_halfwidth, fault_method=method,
-                 indicator_harmonics=parse_harmonics(args.harmonics),
-                 segment_revs=args.segment_revs,
-                 orbit_notch_hz=tuple(parse_band(x, "--orbit-notch")
-                                      for x in (args.orbit_notch or ())),
-                 probe_notch_hz=notch_p)
-    return s, b, ring
-
-
-def truth_figures(d: Diagnosis, arrays: RecordingArrays) -> dict | None:
-    """Comparison with an emulated recording's truth (None for hardware recordings)."""
-    tr = arrays.truth
-    if tr is None:
-        return None
-    out: dict[str, Any] = {"fault_order": tr.fault_order,
-                           "defect_angle_deg": tr.attrs.get("defect_angle_deg"),
-                           "healthy": bool(tr.attrs.get("healthy", tr.fault_order is None))}
-    f0 = tr.fault_order or d.fault_order_used
-    band = (d.settings.band_harmonics + 0.5) * f0
-    out["angle_sensors"] = compare_with_truth(d.angle, tr.t, tr.x, tr.y, band)
-    if d.probes is not None:
-        out["probes"] = compare_with_truth(d.probes, tr.t, tr.x, tr.y, band)
-    if tr.fault_order is not None:
-        out["fault_order_error"] = d.fault.estimated - tr.fault_order
-    if out["defect_angle_deg"] is not None and not out["healthy"]:
-        e = d.angle.ellipse
-        err = (e.direction_deg - float(out["defect_angle_deg"]) + 180) % 360 - 180
-        out["direction_error_deg"] = err
-        out["axis_error_deg"] = (err + 90) % 180 - 90
-        out["excursions"] = excursions_word(e.sided, err)
-    return out
-
-
-def excursions_word(sided: bool, error_deg: float) -> str:
-    """Where the larger excursions lie against the defect: ``towards``, ``away from`` or
-    ``either way`` (no clear side: pulses as long as the gaps, or no defect)."""
-    if not sided:
-        return "either way"
-    return "towards" if abs(error_deg) < 90 else "away from"
-
-
-def facts_of(d: Diagnosis, arrays: RecordingArrays, cal_text: str, rpm: float,
-             truth: dict | None, bearing: Bearing, ring: str) -> list[tuple[str, str]]:
-    """Lines describing a run (for the report and the console)."""
-    f = d.fault
-    facts = [("recording", f"{arrays.path} ({arrays.duration_s:.2f} s at {rpm:.1f} rpm)"),
-             ("calibration", cal_text),
-             ("bearing", f"{bearing.name} ({bearing.kind}, {bearing.n_elements} elements), "
-                         f"{ring}-ring fault order {f.theoretical:.4f} (theory)"),
-             ("fault order", f"{f.estimated:.4f} estimated ({f.method}, peak ratio "
-                             f"{f.peak_ratio:.3g}: "
-                             f"{'a line stands out' if f.detected else 'no line stands out'}); "
-                             f"cage order {d.cage_order:.4f}")]
-    if d.probe_notch_hz:
-        facts.append(("probe notch", ", ".join(f"{lo:.0f}-{hi:.0f} Hz"
-                                               for lo, hi in d.probe_notch_hz)))
-    if truth is not None:
-        a = truth["angle_sensors"]
-        line = (f"non-synchronous orbit vs truth (≤ {a['max_order']:.1f} orders): correlation "
-                f"{a['correlation']:.4f}, RMS error {100 * a['rms_error_rel']:.1f} %")
-        if truth.get("fault_order") is not None:
-            line += f"; true fault order {truth['fault_order']:.4f}"
-        if "axis_error_deg" in truth:
-            line += (f"; defect at {float(truth['defect_angle_deg']):.1f}° (axis error "
-                     f"{truth['axis_error_deg']:+.1f}°, larger excursions "
-                     f"{truth['excursions']} it)")
-        facts.append(("truth", line))
-    return facts
-
-
-def diagnose_arrays(arrays: RecordingArrays, args: argparse.Namespace
-                    ) -> tuple[Diagnosis, dict, list[tuple[str, str]]]:
-    """Calibrate, reconstruct and diagnose one recording; the diagnosis, the JSON figures and
-    the facts lines."""
-    settings, bearing, ring = settings_of(arrays.rig, args)
-    table, cal_text = calibrate(arrays, args.calibration, args.ignore_serial)
-    orbit = orbit_of(arrays, table, args.exact, args.interpolation, args.rate, args.ignore_serial)
-    probes = None if args.no_probes else probes_of(arrays)
-    d = diagnose(orbit, settings, probes)
-    d.notes[:0] = list(orbit.warnings)
-    rpm = speed_rpm(orbit)
-    truth = truth_figures(d, arrays)
-    out = {"recording": str(arrays.path), **d.summary(), "speed_rpm": rpm,
-           "duration_s": orbit.duration_s, "condition_number": orbit.condition_number,
-           "sensors": list(orbit.sensors), "bearing": bearing.name, "ring": ring,
-           "calibration": cal_text, "gaps": arrays.gap_summary}
-    if truth is not None:
-        out["truth"] = truth
-    return d, out, facts_of(d, arrays, cal_text, rpm, truth, bearing, ring)
+    return DiagnosisOptions.from_mapping({k: getattr(args, k) for k in DIAGNOSIS_DESTS})
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -245,18 +101,24 @@ def print_table(d: Diagnosis) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    arrays = read_recording(args.recording)
-    settings_of(arrays.rig, args)          # bad options fail before the long steps
+    from orbitrig.host import pipeline
+    from orbitrig.host.report import Run, diagnosis_images, diagnosis_report, save_images
+
+    options = diagnosis_options(args)
+    o_options = orbit_options(args)
+    arrays = pipeline.read_recording(args.recording)
+    options.settings(arrays.rig)          # bad options fail before the long steps
     if args.plots and Path(args.plots).exists() and not Path(args.plots).is_dir():
         raise OutputError(f"--plots {args.plots}: is a file; give a folder")
     if not args.json and args.calibration is None:
         print("calibrating the encoder from the recording (joint method)...", file=sys.stderr)
-    d, out, facts = diagnose_arrays(arrays, args)
+    run_ = pipeline.diagnose(arrays, args.calibration, options, o_options)
+    d, out = run_.diagnosis, run_.summary
     written = []
     if args.report:
         name = Path(arrays.path).stem
         written = [str(p) for p in diagnosis_report(
-            args.report, f"orbitrig diagnosis: {name}", [Run(name, d, facts)],
+            args.report, f"orbitrig diagnosis: {name}", [Run(name, d, run_.facts)],
             source=str(arrays.path), png_dir=args.plots)]
     elif args.plots:
         written = [str(p) for p in save_images(args.plots, diagnosis_images(
@@ -266,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         emit_json(out)
         return 0
     print(f"diagnosis of {arrays.path}")
-    for k, v in facts:
+    for k, v in run_.facts:
         print(f"  {k:12s} {v}")
     print_table(d)
     for n in d.notes:

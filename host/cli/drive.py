@@ -16,9 +16,9 @@ import argparse
 import time
 from pathlib import Path
 
-from fpga.rig import Rig
-from host.cli._common import emit_json
-from host.drive import (RAD_S_PER_RPM, SIMULATED_DRIVE_TIMEOUT_S, Drive, DriveError,
+from orbitrig.fpga.rig import Rig
+from orbitrig.host.cli._common import emit_json
+from orbitrig.host.drive import (RAD_S_PER_RPM, SIMULATED_DRIVE_TIMEOUT_S, Drive, DriveError,
                         DriveSample, start_simulated_drive)
 
 
@@ -100,7 +100,7 @@ class _Session:
 
     def __init__(self, args: argparse.Namespace) -> None:
         self.bus = _bus(args)
-        # a drive simulated in this process waits for this process's CPU (see host.drive)
+        # a drive simulated in this process waits for this process's CPU (see orbitrig.host.drive)
         sim_default = SIMULATED_DRIVE_TIMEOUT_S if args.sim else None
         online = args.online_timeout if args.online_timeout is not None else sim_default or 1.0
         if online <= 0:

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import argparse
 
-from host.cli._common import emit_json
-from host.recording import Recording
+from orbitrig.host.cli._common import emit_json
+from orbitrig.host.recording import Recording
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -15,12 +15,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from host import icmq_registers as R
-from host.cli._common import emit_json
-from host.icmq import ICMQ, Difference
-from host.icmq_bridge import DEFAULT_BAUD, open_bridge
-from host.icmq_config import SensorConfig
-from host.icmq_errors import SensorConfigError, SensorError
+from orbitrig.host import icmq_registers as R
+from orbitrig.host.cli._common import emit_json
+from orbitrig.host.icmq import ICMQ, Difference
+from orbitrig.host.icmq_bridge import DEFAULT_BAUD, open_bridge
+from orbitrig.host.icmq_config import SensorConfig
+from orbitrig.host.icmq_errors import SensorConfigError, SensorError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -27,7 +27,7 @@ import urllib.parse
 
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException, to_bytes
 
-from sim import icmq_chip as C
+from orbitrig.sim import icmq_chip as C
 
 _CHIP_INT = {"chprel", "eeprom_busy_ms"}
 _CHIP_OPTS = {"chprel", "config", "blank", "errors", "stuck", "eeprom_stuck", "eeprom_busy_ms",

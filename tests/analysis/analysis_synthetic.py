@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from analysis.orbit import exact_readings
+from orbitrig.analysis.orbit import exact_readings
 
 
 @dataclass

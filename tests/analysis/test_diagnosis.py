@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.diagnosis import Settings, compare_with_truth, diagnose
-from analysis.orbit import reconstruct
-from analysis.probes import probe_orbit
+from orbitrig.analysis.diagnosis import Settings, compare_with_truth, diagnose
+from orbitrig.analysis.orbit import reconstruct
+from orbitrig.analysis.probes import probe_orbit
 from tests.analysis.analysis_synthetic import SynthMotion, SynthRig, edges, probe_codes
 
 MPC = 10 / 32768 * 2.5e-4

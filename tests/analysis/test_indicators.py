@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from analysis.errors import LayoutError, SignalError
-from analysis.indicators import pca_ellipse, spectral_indicator
-from analysis.order import order_psd
-from analysis.probes import codes_to_metres, probe_orbit
+from orbitrig.analysis.errors import LayoutError, SignalError
+from orbitrig.analysis.indicators import pca_ellipse, spectral_indicator
+from orbitrig.analysis.order import order_psd
+from orbitrig.analysis.probes import codes_to_metres, probe_orbit
 
 
 def test_pca_of_an_ellipse_gives_its_semi_axes_and_direction():
@@ -84,8 +84,8 @@ def test_probe_orbit_recovers_xy_for_any_two_axes():
 
 
 def test_find_resonances_flags_probe_only_humps():
-    from analysis.order import OrderSpectrum
-    from analysis.probes import find_resonances
+    from orbitrig.analysis.order import OrderSpectrum
+    from orbitrig.analysis.probes import find_resonances
 
     orders = np.arange(-200, 200, 1 / 16)
     rng = np.random.default_rng(4)
@@ -112,8 +112,8 @@ def test_find_resonances_among_strong_shared_lines():
     what the angle sensors show; between them the probes' own floor is 25× the angle sensors'.
     A baseline taken from the probe/angle ratio sits on the lines and makes every stretch of
     probe floor near the hump look resonant; the band must stay the mount resonance's."""
-    from analysis.order import OrderSpectrum
-    from analysis.probes import find_resonances
+    from orbitrig.analysis.order import OrderSpectrum
+    from orbitrig.analysis.probes import find_resonances
 
     orders = np.arange(-200, 200, 1 / 16)
     rng = np.random.default_rng(4)

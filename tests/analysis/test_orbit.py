@@ -8,8 +8,8 @@ import warnings
 import numpy as np
 import pytest
 
-from analysis.errors import IllConditionedLayoutWarning, LayoutError, SignalError
-from analysis.orbit import (check_layout, edge_gaps, exact_readings, layout_condition,
+from orbitrig.analysis.errors import IllConditionedLayoutWarning, LayoutError, SignalError
+from orbitrig.analysis.orbit import (check_layout, edge_gaps, exact_readings, layout_condition,
                             linear_readings, position_matrix, reconstruct, solve_exact,
                             solve_linear)
 from tests.analysis.analysis_synthetic import SynthMotion, SynthRig, edges

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.errors import FaultOrderError, SignalError
-from analysis.order import (angular_resample, cage_order, estimate_fault_order, lowpass_orders,
+from orbitrig.analysis.errors import FaultOrderError, SignalError
+from orbitrig.analysis.order import (angular_resample, cage_order, estimate_fault_order, lowpass_orders,
                             notch, order_psd, periodic_average, synchronous_average)
 
 SPR = 512
@@ -155,7 +155,7 @@ def test_lowpass_orders_is_an_ideal_band_limit():
 
 
 def test_anti_alias_keeps_the_band_and_removes_what_would_fold():
-    from analysis.order import anti_alias
+    from orbitrig.analysis.order import anti_alias
 
     fs = 50e3
     t = 0.3 + np.arange(100_000) / fs

@@ -8,11 +8,11 @@ import re
 import numpy as np
 import pytest
 
-from analysis import plots
-from analysis.diagnosis import Settings, diagnose
-from analysis.orbit import reconstruct
-from analysis.probes import probe_orbit
-from host.report import (Image, Section, comparison_images, diagnosis_images, figures_table,
+from orbitrig.analysis import plots
+from orbitrig.analysis.diagnosis import Settings, diagnose
+from orbitrig.analysis.orbit import reconstruct
+from orbitrig.analysis.probes import probe_orbit
+from orbitrig.host.report import (Image, Section, comparison_images, diagnosis_images, figures_table,
                          render_html, write_report)
 from tests.analysis.analysis_synthetic import SynthMotion, SynthRig, edges, probe_codes
 

@@ -9,10 +9,10 @@ from scipy import signal as sps
 from scipy.interpolate import CubicSpline
 from scipy.ndimage import map_coordinates, spline_filter1d
 
-from analysis.indicators import pca_ellipse
-from analysis.orbit import resample_signal, uniform_cubic
-from analysis.order import _invert, anti_alias, anti_alias_xy, lowpass_orders, notch, order_psd
-from analysis.splines import END_PAD, UniformSpline, not_a_knot
+from orbitrig.analysis.indicators import pca_ellipse
+from orbitrig.analysis.orbit import resample_signal, uniform_cubic
+from orbitrig.analysis.order import _invert, anti_alias, anti_alias_xy, lowpass_orders, notch, order_psd
+from orbitrig.analysis.splines import END_PAD, UniformSpline, not_a_knot
 
 RNG = np.random.default_rng(7)
 
@@ -194,7 +194,7 @@ def test_pca_ellipse_equals_the_numpy_formulation():
 
 @pytest.mark.parametrize("omp", [None, "1"])
 def test_long_anti_alias_joins_the_half_transforms_to_the_full_one(monkeypatch, omp):
-    from analysis.order import SPLIT_FFT_MIN, _split_fft
+    from orbitrig.analysis.order import SPLIT_FFT_MIN, _split_fft
     n = SPLIT_FFT_MIN + 2
     if omp is None:
         monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
@@ -215,7 +215,7 @@ def test_long_anti_alias_joins_the_half_transforms_to_the_full_one(monkeypatch, 
 
 
 def test_probe_orbit_equals_the_least_squares_formulation():
-    from analysis.probes import probe_orbit
+    from orbitrig.analysis.probes import probe_orbit
     n = 5000
     t = np.arange(n) / 50e3
     al = np.radians([0.0, 90.0, 200.0])
@@ -237,7 +237,7 @@ def test_probe_orbit_equals_the_least_squares_formulation():
 def test_fault_order_spectrum_equals_its_direct_formulation(pad, complex_):
     from scipy import fft as sfft
 
-    from analysis.order import _spectrum
+    from orbitrig.analysis.order import _spectrum
     n, spr, max_order = 64 * 61, 64, 9.5
     v = RNG.standard_normal(n) + (1j * RNG.standard_normal(n) if complex_ else 0) + 0.3
     f, p = _spectrum(v, spr, pad, max_order)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.procedure import EdgeArrays
-from fpga.rig import Rig
+from orbitrig.fpga.words import Edges
+from orbitrig.fpga.rig import Rig
 from tests.calibration.synth import SynthConfig, generate
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -31,9 +31,9 @@ def rig_for(base: Rig, pole_pairs: int | None = None, serial: str | None = None)
     return Rig.from_text(text, "<test rig>")
 
 
-def edges_of(sensors) -> dict[str, EdgeArrays]:
+def edges_of(sensors) -> dict[str, Edges]:
     """Synthetic sensors as the procedure takes them."""
-    return {s.name: EdgeArrays(s.tick, s.level, s.seq) for s in sensors}
+    return {s.name: Edges(s.tick, s.level, s.seq) for s in sensors}
 
 
 def truth_of(sensors) -> dict[str, np.ndarray]:

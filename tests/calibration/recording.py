@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fpga import words as W
-from host.recording import RecordingWriter
+from orbitrig.fpga import words as W
+from orbitrig.host.recording import RecordingWriter
 
 
 class _Truth:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.angle import edge_times, sensor_angles
-from calibration.errors import TableMismatchError
-from calibration.procedure import estimate_from_edges, make_table
+from orbitrig.calibration.angle import edge_times, sensor_angles
+from orbitrig.calibration.errors import TableMismatchError
+from orbitrig.calibration.procedure import estimate_from_edges, make_table
 from tests.calibration.conftest import edges_of
 from tests.calibration.synth import SynthConfig, generate
 

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from calibration.errors import EdgeDataError
-from calibration.sequence import SEQ_MOD, clean_edges, count_edges, time_order
+from orbitrig.calibration.errors import EdgeDataError
+from orbitrig.calibration.sequence import SEQ_MOD, clean_edges, count_edges, time_order
 
 
 @settings(max_examples=150, deadline=None)

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from calibration.table import load
-from host.cli import main
+from orbitrig.calibration.table import load
+from orbitrig.host.cli import main
 from tests.calibration import recording
 from tests.calibration.synth import SynthConfig, generate
 

@@ -7,9 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.orders import revolution_scatter, ring_estimators
-from calibration.procedure import EdgeArrays, estimate_from_edges, prepare_sensor
-from calibration.signature import (COV_BAND, _band_pool, estimate, estimate_prefitted,
+from orbitrig.calibration.orders import revolution_scatter, ring_estimators
+from orbitrig.fpga.words import Edges
+from orbitrig.calibration.procedure import estimate_from_edges, prepare_sensor
+from orbitrig.calibration.signature import (COV_BAND, _band_pool, estimate, estimate_prefitted,
                                    fft_friendly_length, from_uniform, nominal_fit, ring_shift,
                                    to_uniform)
 from tests.calibration.synth import SynthConfig, generate
@@ -133,14 +134,14 @@ def test_the_estimator_reuses_the_period_checks_fit_exactly(rig):
     sensors = generate(cfg)
     inputs, prefits = [], []
     for s in sensors:
-        se, ec, _ = prepare_sensor(s.name, EdgeArrays(s.tick, s.level, s.seq), cfg.start_tick,
+        se, ec, _ = prepare_sensor(s.name, Edges(s.tick, s.level, s.seq), cfg.start_tick,
                                    cfg.clock_hz, 768, s.angle_rad, 48)
         assert len(ec.runs()) == 1
         inputs.append(se)
         prefits.append(nominal_fit(se.t, se.count, 768))
     a = estimate(inputs, pole_pairs=48)
     b = estimate_prefitted(inputs, prefits, pole_pairs=48)
-    c = estimate_from_edges(rig, {s.name: EdgeArrays(s.tick, s.level, s.seq) for s in sensors},
+    c = estimate_from_edges(rig, {s.name: Edges(s.tick, s.level, s.seq) for s in sensors},
                             cfg.start_tick, cfg.clock_hz)
     for name in a.sensors:
         assert np.array_equal(a.sensors[name].corrections, b.sensors[name].corrections)

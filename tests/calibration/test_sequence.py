@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.errors import EdgeDataError
-from calibration.sequence import (GLITCH_FRACTION, JUMP_FACTOR, LocalPeriod, clean_edges,
+from orbitrig.calibration.errors import EdgeDataError
+from orbitrig.calibration.sequence import (GLITCH_FRACTION, JUMP_FACTOR, LocalPeriod, clean_edges,
                                   count_edges, local_period)
 
 

@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.errors import EstimationError
-from calibration.procedure import compare_with_truth, estimate_from_edges
-from calibration.signature import SensorEdges, estimate, revolution_period
+from orbitrig.calibration.errors import EstimationError
+from orbitrig.calibration.procedure import compare_with_truth, estimate_from_edges
+from orbitrig.calibration.signature import SensorEdges, estimate, revolution_period
 from tests.calibration.conftest import edges_of, rig_for, truth_of
 from tests.calibration.synth import SynthConfig, generate
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.errors import EdgeDataError
-from calibration.speed import PENALTY, SmoothFitter, fit_smooth
+from orbitrig.calibration.errors import EdgeDataError
+from orbitrig.calibration.speed import PENALTY, SmoothFitter, fit_smooth
 
 
 def _data(n=20000, span=4.0, seed=0):

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from calibration.errors import TableError, TableMismatchError
-from calibration.table import CalibrationTable, SensorTable, check_rig, file_sha256, load
+from orbitrig.calibration.errors import TableError, TableMismatchError
+from orbitrig.calibration.table import CalibrationTable, SensorTable, check_rig, file_sha256, load
 from tests.calibration.conftest import rig_for
 
 

@@ -20,9 +20,9 @@ import h5py
 import numpy as np
 import pytest
 
-from fpga import words as W
-from host.recording import Recording
-from sim.emulator import generate_words
+from orbitrig.fpga import words as W
+from orbitrig.host.recording import Recording
+from orbitrig.sim.emulator import generate_words
 from tests.orbitrig_command import ORBITRIG
 
 ROOT = Path(__file__).resolve().parents[2]

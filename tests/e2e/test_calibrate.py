@@ -17,13 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.errors import EstimationError, TableMismatchError
-from calibration.procedure import EdgeArrays, angles_from_edges, estimate_from_edges
-from calibration.speed import fit_smooth
-from calibration.table import load
-from fpga.rig import Rig
-from host.cli import main
-from host.recording import Recording
+from orbitrig.calibration.errors import EstimationError, TableMismatchError
+from orbitrig.fpga.words import Edges
+from orbitrig.calibration.procedure import angles_from_edges, estimate_from_edges
+from orbitrig.calibration.speed import fit_smooth
+from orbitrig.calibration.table import load
+from orbitrig.fpga.rig import Rig
+from orbitrig.host.cli import main
+from orbitrig.host.recording import Recording
 from tests.e2e.beam_bench import beam_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -97,7 +98,7 @@ def test_the_table_calibrates_another_run_of_the_same_encoder(tmp, healthy, caps
     _calibrate(healthy, tmp / "cal.json", capsys)
     other = _acquire(_scenario(tmp, "other", **{"seed = 1\n": "seed = 7\n"}), tmp / "other.h5")
     with Recording.open(other) as rec:
-        edges = {n: EdgeArrays(*(getattr(rec.edges(n), f) for f in ("tick", "level", "seq")))
+        edges = {n: Edges(*(getattr(rec.edges(n), f) for f in ("tick", "level", "seq")))
                  for n in rec.sensors}
         table = load(tmp / "cal.json", rec.rig)
         cal = angles_from_edges(rec.rig, edges, rec.start_tick, rec.clock_hz, table)
@@ -114,7 +115,7 @@ def test_a_table_of_another_ring_is_refused(tmp, healthy, capsys):
     other = _acquire(_scenario(tmp, "ring2", **{"seed = 48 ": "seed = 49 "}), tmp / "ring2.h5")
     _calibrate(other, tmp / "ring2.json", capsys)
     with Recording.open(healthy) as rec:
-        edges = {n: EdgeArrays(rec.edges(n).tick, rec.edges(n).level, rec.edges(n).seq)
+        edges = {n: Edges(rec.edges(n).tick, rec.edges(n).level, rec.edges(n).seq)
                  for n in rec.sensors}
         table = load(tmp / "ring2.json", rec.rig)
         with pytest.raises(TableMismatchError, match="does not match this encoder"):
@@ -183,7 +184,7 @@ def test_self_calibration_on_physics_recordings(tmp, physics, capsys, name):
 
 def test_the_period_check_still_catches_a_wrong_pole_count_on_physics(physics):
     with Recording.open(physics["2.8mm-300"]) as rec:
-        edges = {n: EdgeArrays(rec.edges(n).tick, rec.edges(n).level, rec.edges(n).seq)
+        edges = {n: Edges(rec.edges(n).tick, rec.edges(n).level, rec.edges(n).seq)
                  for n in rec.sensors}
         wrong = Rig.from_text(rec.rig.text.replace("pole_pairs = 48 ", "pole_pairs = 40 "),
                               "<rig with 40 pole pairs>", lenient=True)

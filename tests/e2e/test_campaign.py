@@ -11,8 +11,8 @@ import pandas as pd
 import psutil
 import pytest
 
-from host.campaign import dask_client
-from host.cli import main
+from orbitrig.host.campaign import dask_client
+from orbitrig.host.cli import main
 
 
 def manifest(tmp_path, examples_dir) -> str:

@@ -7,7 +7,7 @@ import base64
 import json
 import re
 
-from host.cli import main
+from orbitrig.host.cli import main
 
 
 def test_demo_json_report_and_files(tmp_path, capsys):

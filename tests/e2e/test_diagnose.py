@@ -14,12 +14,11 @@ import h5py
 import numpy as np
 import pytest
 
-from calibration.procedure import estimate_from_edges, make_table
-from host.acquire import acquire
-from host.cli import build_parser, main
-from host.cli.diagnose import diagnose_arrays
-from host.cli.orbit import read_recording
-from host.rio import open_session
+from orbitrig.calibration.procedure import estimate_from_edges, make_table
+from orbitrig.host.acquire import acquire
+from orbitrig.host.cli import main
+from orbitrig.host.pipeline import diagnose, read_recording
+from orbitrig.host.rio import open_session
 from tests.e2e.beam_bench import beam_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -57,15 +56,11 @@ def recordings(tmp_path_factory) -> dict[str, Path]:
             "other": _record(_other_bench(tmp), tmp / "other.h5", 8.0)}
 
 
-def _args(*extra: str):
-    return build_parser().parse_args(["diagnose", "REC.h5", *extra])
-
-
 @pytest.fixture(scope="module")
 def results(recordings) -> dict[str, dict]:
     out = {}
     for name, rec in recordings.items():
-        _, fig, _ = diagnose_arrays(read_recording(rec), _args())
+        fig = diagnose(read_recording(rec)).summary
         out[name] = fig
     return out
 
@@ -186,7 +181,7 @@ def beam_results(tmp_path_factory) -> dict[str, dict]:
     out = {}
     for name, defect in cases.items():
         rec = _record(beam_scenario(tmp, name, defect), tmp / f"{name}.h5", 4.0)
-        _, out[name], _ = diagnose_arrays(read_recording(rec), _args())
+        out[name] = diagnose(read_recording(rec)).summary
     return out
 
 

@@ -22,15 +22,15 @@ import h5py
 import numpy as np
 import pytest
 
-from fpga import words as W
-from host.acquire import Tuning, acquire
-from host.cli import main
-from host.errors import AcquisitionError
-from host.recording import Recording
-from host.rio import open_session
-from sim.emulator import Emulation, generate_words
-from sim.emulator import open_session as open_emulator
-from sim.scenario import Scenario
+from orbitrig.fpga import words as W
+from orbitrig.host.acquire import Tuning, acquire
+from orbitrig.host.cli import main
+from orbitrig.host.errors import AcquisitionError
+from orbitrig.host.recording import Recording
+from orbitrig.host.rio import open_session
+from orbitrig.sim.emulator import Emulation, generate_words
+from orbitrig.sim.emulator import open_session as open_emulator
+from orbitrig.sim.scenario import Scenario
 from tests.orbitrig_command import ORBITRIG
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fpga import words as W
-from sim.emulator import Emulation, generate_words
-from sim.emulator import open_session
-from sim.scenario import Scenario
+from orbitrig.fpga import words as W
+from orbitrig.sim.emulator import Emulation, generate_words
+from orbitrig.sim.emulator import open_session
+from orbitrig.sim.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = (ROOT / "examples" / "paper-bench-healthy.toml").read_text(encoding="utf-8")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpga.model import AnalogInput, CoreConfig, Stimulus
+from orbitrig.fpga.model import AnalogInput, CoreConfig, Stimulus
 
 LIVE = ("GlitchFilterTicks", "ChannelEnable", "EdgeMode", "AnalogPeriodTicks",
         "HeartbeatPeriodTicks", "AnalogEnable")

@@ -9,8 +9,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fpga import words as W
-from fpga.model import CaptureModel
+from orbitrig.fpga import words as W
+from orbitrig.fpga.model import CaptureModel
 from tests.fpga.conftest import random_stimulus
 from tests.fpga.test_words import _same
 
@@ -41,7 +41,7 @@ def test_damaged_streams_decode_the_same_in_any_chunks(seed, flips, cuts):
 
 
 def _stalled_stream() -> np.ndarray:
-    from fpga.model import CoreConfig, Stimulus
+    from orbitrig.fpga.model import CoreConfig, Stimulus
     n = 400
     ready = np.ones(n + 200, bool)
     ready[36:236] = False     # a host stall of 3 heartbeat periods: the FIFO (4 words) overflows

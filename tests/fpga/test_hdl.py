@@ -2,7 +2,7 @@
 cocotb, plus a synthesis check of the top levels.
 
 Each build below is simulated with the cocotb tests of ``tests/fpga/hdl_cocotb/hdl_equivalence.py``:
-the words the core delivers must equal ``fpga.model.CaptureModel(config).run(stimulus)`` bit for
+the words the core delivers must equal ``orbitrig.fpga.model.CaptureModel(config).run(stimulus)`` bit for
 bit. Mutated cores (a deliberate one-token bug each) must fail the same tests, which shows the
 comparison can fail. Without GHDL or cocotb these tests skip, unless ``ORBITRIG_REQUIRE_HDL=1``
 (set by ``.ci/run``), where they fail instead.
@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fpga import words as W
-from fpga.model import CaptureModel, CoreConfig
-from fpga.registers import LIVE_REGISTERS, register_map
+from orbitrig.fpga import words as W
+from orbitrig.fpga.model import CaptureModel, CoreConfig
+from orbitrig.fpga.registers import LIVE_REGISTERS, register_map
 
 ROOT = Path(__file__).resolve().parents[2]
 HDL_DIR = ROOT / "fpga" / "hdl"

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fpga import words as W
-from fpga.errors import StimulusError
-from fpga.model import AnalogInput, CaptureModel, CoreConfig, Stimulus, simulate_cycles
+from orbitrig.fpga import words as W
+from orbitrig.fpga.errors import StimulusError
+from orbitrig.fpga.model import AnalogInput, CaptureModel, CoreConfig, Stimulus, simulate_cycles
 from tests.fpga.conftest import random_stimulus
 
 VECTOR = Path(__file__).resolve().parents[2] / "fpga" / "vectors" / "worked_example.json"
@@ -65,7 +65,7 @@ def test_chunked_advance_equals_one_shot(seed):
     m = CaptureModel(cfg)
     m.arm(stim.registers, stim.initial_levels)
     cuts = np.unique(np.concatenate(([0], rng.integers(1, stim.n_cycles, 6), [stim.n_cycles])))
-    from fpga.model import blocked_intervals
+    from orbitrig.fpga.model import blocked_intervals
     blocked = blocked_intervals(stim.ready)
     parts = []
     for a, b in zip(cuts[:-1], cuts[1:]):

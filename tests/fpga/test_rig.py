@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from fpga.errors import RigFileError
-from fpga.rig import Rig
+from orbitrig.fpga.errors import RigFileError
+from orbitrig.fpga.rig import Rig
 
 MINIMAL = """
 [encoder]

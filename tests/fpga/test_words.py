@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fpga import words as W
-from fpga.errors import DecodeError
-from fpga.model import CaptureModel
+from orbitrig.fpga import words as W
+from orbitrig.fpga.errors import DecodeError
+from orbitrig.fpga.model import CaptureModel
 from tests.fpga.conftest import random_stimulus
 
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from fpga.rig import Rig
-from host import rio
+from orbitrig.fpga.rig import Rig
+from orbitrig.host import rio
 from tests.host.fakeboard import FakeBoard
 
 ROOT = Path(__file__).resolve().parents[2]

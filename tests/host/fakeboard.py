@@ -1,4 +1,4 @@
-"""A small test-only board with the nifpga Session surface, fed by ``fpga.model.CaptureModel``.
+"""A small test-only board with the nifpga Session surface, fed by ``orbitrig.fpga.model.CaptureModel``.
 
 It drives the model with the edges of an ideal encoder ring at constant speed and sine analog
 inputs, serves the words through ``fifos["Words"].read`` with nifpga's semantics (``read(0, 0)``
@@ -18,10 +18,10 @@ from collections import namedtuple
 import numpy as np
 from nifpga.status import FifoTimeoutError
 
-from fpga import words as W
-from fpga.model import CaptureModel, CoreConfig
-from fpga.registers import FIRMWARE_ID, firmware_version_word
-from fpga.rig import Rig
+from orbitrig.fpga import words as W
+from orbitrig.fpga.model import CaptureModel, CoreConfig
+from orbitrig.fpga.registers import FIRMWARE_ID, firmware_version_word
+from orbitrig.fpga.rig import Rig
 
 ReadValues = namedtuple("ReadValues", ["data", "elements_remaining"])
 

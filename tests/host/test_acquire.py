@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from nifpga.status import TransferAbortedError
 
-from fpga import words as W
-from host.acquire import AcquisitionHook, StreamRecorder, Tuning, acquire, record
-from host.errors import AcquisitionError, RecordingError
-from host.recording import Recording, RecordingWriter
-from host.rio import open_session
-from host.status import QuietStatus
+from orbitrig.fpga import words as W
+from orbitrig.host.acquire import AcquisitionHook, StreamRecorder, Tuning, acquire, record
+from orbitrig.host.errors import AcquisitionError, RecordingError
+from orbitrig.host.recording import Recording, RecordingWriter
+from orbitrig.host.rio import open_session
+from orbitrig.host.status import QuietStatus
 from tests.host.fakeboard import expected_words
 
 FAST = Tuning(read_timeout_ms=20, poll_interval_s=0.001, flush_interval_s=0.05)

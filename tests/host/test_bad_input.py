@@ -2,7 +2,7 @@
 configuration, calibration table and recording ends the command with exit status 2 and ONE
 line on stderr that names the file (and the key or dataset at fault) — never a traceback.
 
-The commands run in this process (``host.cli.main``): any exception that is not one of
+The commands run in this process (``orbitrig.host.cli.main``): any exception that is not one of
 orbitrig's documented errors would escape ``main`` and fail the test; two cases also run the
 console script to check the process output itself.
 """
@@ -20,12 +20,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fpga import words as W
-from host.acquire import StreamRecorder, Tuning
-from host.cli import main
-from host.recording import EVENT_KINDS, Recording, RecordingWriter
-from host.status import QuietStatus
-from sim.emulator import generate_words
+from orbitrig.fpga import words as W
+from orbitrig.host.acquire import StreamRecorder, Tuning
+from orbitrig.host.cli import main
+from orbitrig.host.recording import EVENT_KINDS, Recording, RecordingWriter
+from orbitrig.host.status import QuietStatus
+from orbitrig.sim.emulator import generate_words
 from tests.orbitrig_command import ORBITRIG
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -12,12 +12,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from host.campaign import ResultStore, plan_campaign, results_table
-from host.campaign_manifest import (ManifestError, apply_overrides, assign_keys,
+from orbitrig.host.campaign import ResultStore, plan_campaign, results_table
+from orbitrig.host.campaign_manifest import (ManifestError, apply_overrides, assign_keys,
                                     flatten_overrides, load_manifest, to_toml)
-from host.campaign_report import campaign_report, group, separation
-from host.campaign_task import check_diagnosis_options, diagnosis_args, run_item
-from host.cli import main
+from orbitrig.host.campaign_report import campaign_report, group, separation
+from orbitrig.host.campaign_task import check_diagnosis_options, manifest_options, run_item
+from orbitrig.host.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 BENCH = ROOT / "examples" / "paper-bench.toml"
@@ -171,8 +171,9 @@ def test_diagnosis_options_checked_before_running(tmp_path):
         check_diagnosis_options({"harmonics": "ten"}, "m")
     with pytest.raises(ManifestError, match="orbit_notch"):
         check_diagnosis_options({"orbit_notch": ["9:1"]}, "m")
-    a = diagnosis_args({"segment_revs": 8.0, "fault_method": 3, "no_probes": True})
-    assert a.segment_revs == 8.0 and a.fault_method == "3" and a.no_probes and a.calibration is None
+    d, o = manifest_options({"segment_revs": 8.0, "fault_method": 3, "no_probes": True,
+                             "exact": True})
+    assert d.segment_revs == 8.0 and d.fault_method == 3 and not d.use_probes and o.exact
 
 
 # -- keys and the store ------------------------------------------------------------------------
@@ -329,7 +330,7 @@ def test_cli_list_shows_items_without_running(tmp_path, capsys):
 
 
 def test_cli_ctrl_c_keeps_what_is_done_and_says_how_to_go_on(tmp_path, capsys, monkeypatch):
-    import host.cli.campaign as cli
+    import orbitrig.host.cli.campaign as cli
 
     def interrupted(plan, *a, on_row=None, **kw):
         row = {"key": plan.todo[0].key, "id": plan.todo[0].id, "status": "ok", "angle_I": 2.0}

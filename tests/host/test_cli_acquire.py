@@ -7,7 +7,7 @@ import json
 import h5py
 import pytest
 
-from host.cli import main
+from orbitrig.host.cli import main
 from tests.host.conftest import RIG_PATH
 
 

@@ -12,9 +12,9 @@ import cantools
 import numpy as np
 import pytest
 
-from fpga.rig import Rig
-from host import drive as D
-from host.drive import (Drive, DriveError, DriveFault, DriveHeartbeatLost, DriveTimeout,
+from orbitrig.fpga.rig import Rig
+from orbitrig.host import drive as D
+from orbitrig.host.drive import (Drive, DriveError, DriveFault, DriveHeartbeatLost, DriveTimeout,
                         TelemetryRecorder, rpm, start_simulated_drive)
 
 DB = cantools.database.load_file(str(D.DBC_PATH))
@@ -29,7 +29,7 @@ def bench():
 
     The heartbeat timeout is long (5 s) where a heartbeat loss is not the subject, and 2 s (100
     cycles) where it is: the simulated drive runs in this process, so a loaded machine delays its
-    frames (host.drive.SIMULATED_DRIVE_TIMEOUT_S says why)."""
+    frames (orbitrig.host.drive.SIMULATED_DRIVE_TIMEOUT_S says why)."""
     channel = f"drv-{uuid.uuid4().hex[:8]}"
     opened = []
 

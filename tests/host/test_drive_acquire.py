@@ -9,10 +9,10 @@ import uuid
 import numpy as np
 import pytest
 
-from host.cli import main
-from host.drive import RAD_S_PER_RPM, decode_status_word, status_word
-from host.recording import Recording
-from sim import icmq_chip as S
+from orbitrig.host.cli import main
+from orbitrig.host.drive import RAD_S_PER_RPM, decode_status_word, status_word
+from orbitrig.host.recording import Recording
+from orbitrig.sim import icmq_chip as S
 from tests.host.conftest import RIG_PATH
 
 

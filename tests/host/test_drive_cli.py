@@ -7,7 +7,7 @@ import uuid
 
 import pytest
 
-from host.cli import main
+from orbitrig.host.cli import main
 
 
 @pytest.fixture

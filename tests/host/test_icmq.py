@@ -6,12 +6,12 @@ import uuid
 
 import pytest
 
-from host import icmq_registers as R
-from host.icmq import ICMQ, EepromLayout, diff_images, read_rig_sensor_configs, read_sensor_config
-from host.icmq_bridge import SerialBridge
-from host.icmq_config import SensorConfig
-from host.icmq_errors import ChipReleaseError, I2CNakError, SensorConfigError, VerifyError
-from sim import icmq_chip as S
+from orbitrig.host import icmq_registers as R
+from orbitrig.host.icmq import ICMQ, EepromLayout, diff_images, read_rig_sensor_configs, read_sensor_config
+from orbitrig.host.icmq_bridge import SerialBridge
+from orbitrig.host.icmq_config import SensorConfig
+from orbitrig.host.icmq_errors import ChipReleaseError, I2CNakError, SensorConfigError, VerifyError
+from orbitrig.sim import icmq_chip as S
 
 
 @pytest.fixture

@@ -9,9 +9,9 @@ import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
-from host import icmq_bridge as B
-from host.icmq_errors import BridgeError, BridgeTimeoutError, I2CNakError
-from sim import icmq_chip as S
+from orbitrig.host import icmq_bridge as B
+from orbitrig.host.icmq_errors import BridgeError, BridgeTimeoutError, I2CNakError
+from orbitrig.sim import icmq_chip as S
 
 
 @pytest.fixture
@@ -82,7 +82,7 @@ def test_open_reads_info(url):
 def test_handlers_registered_once():
     B.register_serial_handlers()
     B.register_serial_handlers()
-    assert serial.protocol_handler_packages.count("sim.serial_handlers") == 1
+    assert serial.protocol_handler_packages.count("orbitrig.sim.serial_handlers") == 1
 
 
 @pytest.mark.parametrize("query, counter", [

@@ -7,8 +7,8 @@ import uuid
 
 import pytest
 
-from host.cli import main
-from sim import icmq_chip as S
+from orbitrig.host.cli import main
+from orbitrig.sim import icmq_chip as S
 
 
 @pytest.fixture
@@ -84,7 +84,7 @@ def test_errors_are_one_line(argv, message, capsys, tmp_path):
         cfg = tmp_path / "c.toml"
         img = bytearray(S.default_config())
         img[0x2E] = 0x77
-        from host.icmq_config import SensorConfig
+        from orbitrig.host.icmq_config import SensorConfig
         cfg.write_text(SensorConfig(bytes(img)).to_toml())
         argv = [str(cfg) if a == "CFG" else a for a in argv]
     try:

@@ -6,10 +6,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from host import icmq_registers as R
-from host.icmq_config import SensorConfig, apply_setting
-from host.icmq_errors import SensorConfigError
-from sim import icmq_chip as S
+from orbitrig.host import icmq_registers as R
+from orbitrig.host.icmq_config import SensorConfig, apply_setting
+from orbitrig.host.icmq_errors import SensorConfigError
+from orbitrig.sim import icmq_chip as S
 
 
 def base_text(**extra: str) -> str:

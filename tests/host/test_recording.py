@@ -14,9 +14,9 @@ import h5py
 import numpy as np
 import pytest
 
-from fpga import words as W
-from host.errors import RecordingError
-from host.recording import EVENT_DTYPE, Recording, RecordingWriter, event_row
+from orbitrig.fpga import words as W
+from orbitrig.host.errors import RecordingError
+from orbitrig.host.recording import EVENT_DTYPE, Recording, RecordingWriter, event_row
 from tests.host.conftest import ROOT
 
 
@@ -135,9 +135,9 @@ def test_unknown_event_kind():
 _CRASH = r"""
 import sys, time, numpy as np
 sys.path.insert(0, {root!r})
-from fpga.rig import Rig
-from fpga import words as W
-from host.recording import RecordingWriter
+from orbitrig.fpga.rig import Rig
+from orbitrig.fpga import words as W
+from orbitrig.host.recording import RecordingWriter
 rig = Rig.from_toml({rig!r})
 w = RecordingWriter({path!r}, rig, source="crash", start_tick=0, clock_hz=80e6)
 n = 0

@@ -7,9 +7,9 @@ import ctypes.util
 import nifpga
 import pytest
 
-from host import rio
-from host.errors import FirmwareError, ResourceError
-from host.rio import open_session, parse_resource
+from orbitrig.host import rio
+from orbitrig.host.errors import FirmwareError, ResourceError
+from orbitrig.host.rio import open_session, parse_resource
 from tests.host.conftest import rig_with
 
 

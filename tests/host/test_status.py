@@ -6,7 +6,7 @@ import io
 
 from rich.console import Console
 
-from host.status import LiveFigures, StatusDisplay
+from orbitrig.host.status import LiveFigures, StatusDisplay
 
 FIG = LiveFigures(elapsed_s=12.5, duration_s=60.0, words=1_490_000, words_per_s=119_300.0,
                   edges_per_s={"s0": 6400.0, "s120": 6400.0, "s240": 0.0},

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy import linalg
 
-from sim.beam import RX, RY, RZ, X, Y, Z, Beam, Disk, Material, Section, element_matrices
-from sim.errors import PhysicsConfigError
+from orbitrig.sim.beam import RX, RY, RZ, X, Y, Z, Beam, Disk, Material, Section, element_matrices
+from orbitrig.sim.errors import PhysicsConfigError
 
 E, NU, RHO = 210e9, 0.3, 7850.0
 G = E / (2 * (1 + NU))

@@ -17,8 +17,8 @@ import cantools
 import numpy as np
 import pytest
 
-from sim.drive import DriveSimError, SimulatedDrive, start
-from sim.drive_dynamics import SpeedSegment
+from orbitrig.sim.drive import DriveSimError, SimulatedDrive, start
+from orbitrig.sim.drive_dynamics import SpeedSegment
 
 DBC = Path(__file__).resolve().parents[2] / "host" / "data" / "drive.dbc"
 DB = cantools.database.load_file(str(DBC))

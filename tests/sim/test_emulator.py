@@ -1,5 +1,5 @@
 """The emulated sbRIO: exact edge ticks, determinism, the nifpga Session surface, pacing,
-faults, truth (sim.emulator)."""
+faults, truth (orbitrig.sim.emulator)."""
 
 from __future__ import annotations
 
@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 from nifpga import status
 
-from fpga import words as W
-from fpga.errors import RegisterError
-from fpga.registers import DMA_FIFO_NAME, FIRMWARE_ID
-from sim.emulator import Emulation, EmulatedSession, generate_words, open_session
-from sim.errors import EmulatorError, ScenarioError
-from sim.scenario import Scenario
+from orbitrig.fpga import words as W
+from orbitrig.fpga.errors import RegisterError
+from orbitrig.fpga.registers import DMA_FIFO_NAME, FIRMWARE_ID
+from orbitrig.sim.emulator import Emulation, EmulatedSession, generate_words, open_session
+from orbitrig.sim.errors import EmulatorError, ScenarioError
+from orbitrig.sim.scenario import Scenario
 from tests.sim.test_scenario import EXAMPLES, quiet_scenario, scenario_text
 
 PAPER = EXAMPLES / "paper-bench.toml"
@@ -280,9 +280,9 @@ def test_beam_motion_plays_through_the_emulator() -> None:
 def test_a_motion_source_without_velocities_gets_central_differences() -> None:
     """A MotionSource that gives only θ0, X, Y (no ω, no velocities): the window derives the
     rates by central differences, the same whatever the source's chunk sizes."""
-    from sim.emulator import MotionWindow
-    from sim.kinematic import KinematicMotion, KinematicParams
-    from sim.motion import Motion
+    from orbitrig.sim.emulator import MotionWindow
+    from orbitrig.sim.kinematic import KinematicMotion, KinematicParams
+    from orbitrig.sim.motion import Motion
 
     class Bare:
         def __init__(self, chunk_s: float) -> None:

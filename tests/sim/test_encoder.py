@@ -1,4 +1,4 @@
-"""The encoder ring: pitch errors, field distortion, eccentricity (sim.encoder)."""
+"""The encoder ring: pitch errors, field distortion, eccentricity (orbitrig.sim.encoder)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from sim.encoder import Ring
-from sim.errors import ModelError
-from sim.icmq_model import Interpolator
-from sim.sensor import AngleSensor, SensorErrors
+from orbitrig.sim.encoder import Ring
+from orbitrig.sim.errors import ModelError
+from orbitrig.sim.icmq_model import Interpolator
+from orbitrig.sim.sensor import AngleSensor, SensorErrors
 
 
 def _ring(**kw) -> Ring:

@@ -7,15 +7,15 @@ import time
 import pytest
 import serial
 
-from sim import icmq_chip as S
-from sim.serial_handlers import protocol_icmqsim as P
+from orbitrig.sim import icmq_chip as S
+from orbitrig.sim.serial_handlers import protocol_icmqsim as P
 
 
 @pytest.fixture(autouse=True)
 def _handlers():
     # What host does from the orbitrig.serial_handlers entry point; sim tests do it by hand.
-    if "sim.serial_handlers" not in serial.protocol_handler_packages:
-        serial.protocol_handler_packages.append("sim.serial_handlers")
+    if "orbitrig.sim.serial_handlers" not in serial.protocol_handler_packages:
+        serial.protocol_handler_packages.append("orbitrig.sim.serial_handlers")
 
 
 def req(seq: int, cmd: int, payload: bytes = b"") -> bytes:

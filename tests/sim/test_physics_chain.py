@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from host.cli import main
+from orbitrig.host.cli import main
 
 
 def test_beam_motion_recorded_and_diagnosed(tmp_path, examples_dir, capsys):

@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from host.cli import main
+from orbitrig.host.cli import main
 
 EXTRA = """
 [run]
@@ -82,7 +82,7 @@ def test_simulate_bad_physics_key_is_one_line(tmp_path, examples_dir, capsys):
 
 
 def test_scenario_beam_model_streams_the_physics(tmp_path, examples_dir):
-    scenario = pytest.importorskip("sim.scenario")
+    scenario = pytest.importorskip("orbitrig.sim.scenario")
     sc = scenario.Scenario.load(_scenario(tmp_path, examples_dir))
     src = sc.motion_source()
     m1, m2 = src.advance(0.01), src.advance(0.02)

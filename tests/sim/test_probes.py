@@ -1,5 +1,5 @@
 """Eddy-current probes: displacement along the axis, the once-per-revolution pattern, the
-structural resonance band (Fig. 19), noise and 16-bit codes (sim.probes)."""
+structural resonance band (Fig. 19), noise and 16-bit codes (orbitrig.sim.probes)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.signal import welch
 
-from sim.kinematic import KinematicMotion, KinematicParams
-from sim.probes import ProbeModel
+from orbitrig.sim.kinematic import KinematicMotion, KinematicParams
+from orbitrig.sim.probes import ProbeModel
 
 CLOCK = 80e6
 PERIOD = 1600                       # AnalogPeriodTicks: 50 kHz at 80 MHz
@@ -89,7 +89,7 @@ def test_codes_do_not_depend_on_the_chunking_and_clip_to_16_bits() -> None:
 
 
 def test_the_probe_bank_gives_each_probes_own_codes() -> None:
-    from sim.probes import ProbeBank
+    from orbitrig.sim.probes import ProbeBank
 
     km = KinematicMotion(KinematicParams(vibration_rms_m=0.3e-6, runout_m=3e-6))
     m = km.samples(0, 3000)

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from scipy.signal import butter, sosfiltfilt
 
-from fpga.rig import Rig
-from sim.beam import RZ
-from sim.errors import PhysicsConfigError
-from sim.rig import build_bench, motion_source, simulate
+from orbitrig.fpga.rig import Rig
+from orbitrig.sim.beam import RZ
+from orbitrig.sim.errors import PhysicsConfigError
+from orbitrig.sim.rig import build_bench, motion_source, simulate
 
 RATE = 50e3
 E, NU = 210e9, 0.3

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from fpga.rig import Rig
-from sim.errors import OrbitrigError, ScenarioError
-from sim.kinematic import defect_pulse
-from sim.scenario import Scenario
+from orbitrig.fpga.rig import Rig
+from orbitrig.sim.errors import OrbitrigError, ScenarioError
+from orbitrig.sim.kinematic import defect_pulse
+from orbitrig.sim.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"

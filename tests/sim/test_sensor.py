@@ -1,6 +1,6 @@
 """Angle sensors and the iC-MQ interpolator: exact geometry (Eq. 10-11), the tabulated static
 error, exact crossing times, hysteresis, minimum transition distance, sampling mode, and the
-truth signature (sim.sensor, sim.icmq_model)."""
+truth signature (orbitrig.sim.sensor, orbitrig.sim.icmq_model)."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from sim.emulator import Emulation
-from sim.encoder import Ring
-from sim.icmq_model import Interpolator, cancel_same_cycle, min_distance, pin_levels, pin_toggles
-from sim.sensor import (AngleSensor, SensorErrors, _hermite, material_angles, track,
+from orbitrig.sim.emulator import Emulation
+from orbitrig.sim.encoder import Ring
+from orbitrig.sim.icmq_model import Interpolator, cancel_same_cycle, min_distance, pin_levels, pin_toggles
+from orbitrig.sim.sensor import (AngleSensor, SensorErrors, _hermite, material_angles, track,
                         track_sampled, normal_table)
 from tests.sim.test_scenario import QUIET, quiet_scenario
 

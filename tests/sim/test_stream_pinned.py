@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.emulator import generate_words
-from sim.scenario import Scenario
+from orbitrig.sim.emulator import generate_words
+from orbitrig.sim.scenario import Scenario
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 PAPER = (EXAMPLES / "paper-bench.toml").read_text()

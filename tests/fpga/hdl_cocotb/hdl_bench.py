@@ -1,4 +1,4 @@
-"""Drive the VHDL capture core with an ``fpga.model.Stimulus`` and collect the words it delivers.
+"""Drive the VHDL capture core with an ``orbitrig.fpga.model.Stimulus`` and collect the words it delivers.
 
 The mapping of stimulus cycles onto the simulated core is fpga/SPEC.md sections 2 and 4:
 cycle 0 is the first rising edge that samples ``arm = 1``; every port value for cycle t
@@ -18,9 +18,9 @@ import numpy as np
 from cocotb.clock import Clock
 from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
 
-from fpga import words as W
-from fpga.model import AnalogInput, CaptureModel, CoreConfig, Stimulus, blocked_intervals
-from fpga.registers import LIVE_REGISTERS, register_map
+from orbitrig.fpga import words as W
+from orbitrig.fpga.model import AnalogInput, CaptureModel, CoreConfig, Stimulus, blocked_intervals
+from orbitrig.fpga.registers import LIVE_REGISTERS, register_map
 
 CLOCK_PERIOD_PS = 12_500          # 80 MHz; the period does not change what the core computes
 IDLE_CYCLES_BEFORE_ARM = 4        # pins constant for at least 3 cycles before cycle 0 (SPEC 4.2)

@@ -1,5 +1,5 @@
 """cocotb tests: the VHDL capture core delivers, bit for bit, the words of
-``fpga.model.CaptureModel(config).run(stimulus)`` for the same stimulus.
+``orbitrig.fpga.model.CaptureModel(config).run(stimulus)`` for the same stimulus.
 
 Run by ``tests/fpga/test_hdl.py`` (which builds the core with GHDL and picks the tests and the
 seeds per build); the build's generics are read back from the core's indicators.
@@ -15,8 +15,8 @@ import numpy as np
 from hdl_bench import CoreBench, compare, port_name
 from hdl_scenarios import SCENARIOS, rearm_over_a_full_fifo, scenario_rng, worked_example
 
-from fpga.model import CaptureModel
-from fpga.registers import register_map
+from orbitrig.fpga.model import CaptureModel
+from orbitrig.fpga.registers import register_map
 
 SEEDS = [int(s) for s in os.environ.get("ORBITRIG_HDL_SEEDS", "0").split(",") if s.strip()]
 

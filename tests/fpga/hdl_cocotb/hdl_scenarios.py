@@ -2,7 +2,7 @@
 
 Every scenario is a function ``(config, rng) -> list[Stimulus]``; the stimuli of one scenario
 run back to back on the same simulated core (each one arms it afresh, so re-arming is exercised
-too). Pure numpy and ``fpga.model``: the pytest side imports this module without a simulator to
+too). Pure numpy and ``orbitrig.fpga.model``: the pytest side imports this module without a simulator to
 check that each scenario really provokes what its name promises.
 """
 
@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-import fpga
-from fpga.model import AnalogInput, CoreConfig, Stimulus
+import orbitrig.fpga
+from orbitrig.fpga.model import AnalogInput, CoreConfig, Stimulus
 
-VECTOR = Path(fpga.__file__).resolve().parent / "vectors" / "worked_example.json"
+VECTOR = Path(orbitrig.fpga.__file__).resolve().parent / "vectors" / "worked_example.json"
 
 Scenario = Callable[[CoreConfig, np.random.Generator], list[Stimulus]]
 

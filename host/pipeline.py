@@ -1,0 +1,625 @@
+"""The analysis pipeline on a recording: arrays → calibration table → orbit → diagnosis.
+
+One place holds each step, and every caller uses it: the ``orbitrig`` commands, ``orbitrig
+demo``, the campaign tasks, the bench scripts and a notebook (through :mod:`orbitrig`). Options
+are frozen dataclasses with the defaults of the commands; :meth:`DiagnosisOptions.from_mapping`
+reads them from the strings a command line or a campaign manifest holds.
+
+Units: seconds, radians, metres; ticks of the recording's capture clock for raw edge times.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from orbitrig.common import file_sha256, version
+from orbitrig.fpga.rig import Bearing, Rig
+from orbitrig.fpga.words import Edges
+from orbitrig.host.errors import OutputError, UsageError
+from orbitrig.host.recording import Recording, Truth
+
+if TYPE_CHECKING:
+    from orbitrig.analysis.diagnosis import Diagnosis, Settings
+    from orbitrig.analysis.orbit import Orbit
+    from orbitrig.analysis.probes import ProbeOrbit
+    from orbitrig.calibration.signature import SignatureEstimate
+    from orbitrig.calibration.table import CalibrationTable
+
+__all__ = [
+    "CalibrationOptions", "CalibrationRun", "DiagnosisOptions", "DiagnosisRun", "OrbitOptions",
+    "RecordingArrays", "calibrate", "diagnose", "orbit", "parse_band", "parse_harmonics",
+    "probe_orbit_of", "read_recording", "recording_notes", "speed_rpm", "table_for",
+]
+
+
+# --- the recording's arrays ----------------------------------------------------------------
+
+@dataclass
+class RecordingArrays:
+    """What the analysis needs from a recording, read once (arrays in memory).
+
+    ``edges``: sensor name → :class:`~orbitrig.fpga.words.Edges` (ticks); ``gaps``: sensor →
+    (n, 2) tick ranges no edge is interpolated across; ``analog_t``/``analog_code``: probe →
+    sample times (s from the start) and raw codes; ``gap_summary``/``notes``: what a command
+    must say about the recording's faults (:func:`recording_notes`)."""
+
+    path: Path
+    rig: Rig
+    start_tick: int
+    clock_hz: float
+    edges: dict[str, Edges]
+    gaps: dict[str, np.ndarray]
+    analog_t: dict[str, np.ndarray] = field(default_factory=dict)
+    analog_code: dict[str, np.ndarray] = field(default_factory=dict)
+    truth: Truth | None = None
+    duration_s: float = 0.0
+    gap_summary: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+#: event kinds that mark data the downstream steps skip, bridge or drop
+_FAULT_KINDS = ("overflow", "missing_edges", "edge_gap", "glitch", "invalid_words",
+                "edge_backwards", "time_jump", "stall", "read_timeout", "error")
+
+
+def recording_notes(rec: Recording) -> tuple[dict[str, Any], list[str]]:
+    """What a downstream command must say about a recording's faults: a summary of its gap
+    regions (``count``, ``seconds`` in all, ``ranges_s`` of the first 20, events by kind) and
+    one-line notes (an incomplete file, gaps, glitches, invalid words, a fatal error)."""
+    ev = rec.events
+    kinds = {k: int(np.count_nonzero(ev["kind"] == k.encode())) for k in _FAULT_KINDS}
+    kinds = {k: v for k, v in kinds.items() if v}
+    g = rec.gaps()
+    secs = 0.0
+    if len(g):
+        # union of the ranges (a dropout of one sensor and an overflow may overlap)
+        order = np.argsort(g[:, 0])
+        lo, hi = g[order, 0], np.maximum.accumulate(g[order, 1])
+        new = np.concatenate(([True], lo[1:] > hi[:-1]))
+        starts, ends = lo[new], np.append(hi[np.flatnonzero(new)[1:] - 1], hi[-1])
+        secs = float(np.sum(ends - starts)) / rec.clock_hz
+    ranges = [[round(float(a), 6), round(float(b), 6)]
+              for a, b in zip(rec.seconds(g[:20, 0]), rec.seconds(g[:20, 1]), strict=True)]
+    summary = {"count": int(len(g)), "seconds": round(secs, 6), "ranges_s": ranges,
+               "events": kinds}
+    notes = []
+    if not rec.complete:
+        notes.append("the recording is incomplete (the acquisition was killed or crashed): it "
+                     "holds the data up to its last flush")
+    elif rec.stop_reason == "error":
+        err = ev[ev["kind"] == b"error"]
+        why = err["message"][-1].decode("utf-8", "replace") if err.size else "unknown"
+        notes.append(f"the acquisition ended on an error ({why}); data up to it is used")
+    if len(g):
+        what = ", ".join(f"{k} {kinds[k]}" for k in ("overflow", "missing_edges", "edge_gap")
+                         if k in kinds)
+        notes.append(f"{len(g)} gap region(s) in the edges ({what}; {secs:.3f} s in all): "
+                     "no edge is interpolated across them")
+    if kinds.get("glitch"):
+        n = int(ev["count"][ev["kind"] == b"glitch"].sum())
+        notes.append(f"{n} glitch pulses recorded on the sensor lines: their edges are dropped "
+                     "before the edges are numbered")
+    if kinds.get("invalid_words"):
+        n = int(ev["count"][ev["kind"] == b"invalid_words"].sum())
+        notes.append(f"{n} invalid words in the stream (not decoded)")
+    return summary, notes
+
+
+def read_recording(path: str | Path, sensors: Sequence[str] | None = None,
+                   probes: bool = True) -> RecordingArrays:
+    """Edges, gaps, probe samples and truth of a recording (``RecordingError`` if it is bad).
+
+    ``sensors``: the angle sensors to read (default: every sensor of the rig that has a channel
+    in the recording); a name the recording lacks is a :class:`UsageError` naming it.
+    ``probes``: also read the probes' samples (a calibration needs none)."""
+    from orbitrig.calibration.sequence import time_order
+
+    with Recording.open(path) as rec:
+        rig = rec.rig
+        if sensors is None:
+            names = [s.name for s in rig.sensors if s.name in rec.sensors]
+        else:
+            names = list(sensors)
+            for n in names:
+                if n not in rec.sensors:
+                    raise UsageError(f"{rec.path}: no sensor '{n}' (has: "
+                                     f"{', '.join(rec.sensors)})")
+        edges = {n: rec.edges(n) for n in names}
+        gaps = {n: rec.gaps(n) for n in edges}
+        at, ac = {}, {}
+        for p in rig.probes if probes else ():
+            if p.name in rec.probes and rec.n_analog(p.name) > 0:
+                a = rec.analog(p.name)
+                ok = time_order(a.tick)        # samples of damaged words out of time order
+                at[p.name] = rec.seconds(a.tick[ok])
+                ac[p.name] = a.code[ok]
+        summary, notes = recording_notes(rec)
+        return RecordingArrays(path=Path(rec.path), rig=rig, start_tick=rec.start_tick,
+                               clock_hz=rec.clock_hz, edges=edges, gaps=gaps, analog_t=at,
+                               analog_code=ac, truth=rec.truth, duration_s=rec.duration_s,
+                               gap_summary=summary, notes=notes)
+
+
+def _arrays(recording: RecordingArrays | str | Path) -> RecordingArrays:
+    return recording if isinstance(recording, RecordingArrays) else read_recording(recording)
+
+
+# --- calibration ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """Options of the signature estimate (``orbitrig calibrate``).
+
+    ``method``: ``"joint"`` (all sensors together, needs two or more) or ``"single"``; None
+    takes joint where there are two or more sensors. ``direction``: +1/−1 or None (from the
+    sensor layout). ``knots_per_rev``: spline knots per revolution of the speed fit (None: the
+    estimator's default). ``window``: ``"rect"`` or ``"hann"`` weights of the revolutions."""
+
+    method: str | None = "joint"
+    direction: int | None = None
+    knots_per_rev: float | None = None
+    window: str = "rect"
+    check_period: bool = True
+
+
+@dataclass(frozen=True)
+class CalibrationRun:
+    """A calibration made from a recording: the table to save or apply, and the estimate it
+    came from (its per-sensor uncertainty, residuals and spectra)."""
+
+    table: CalibrationTable
+    estimate: SignatureEstimate
+    arrays: RecordingArrays
+
+    def summary(self) -> dict[str, Any]:
+        """The figures ``orbitrig calibrate --json`` prints about the estimate (rad, rpm, s)."""
+        from orbitrig.calibration.procedure import residual_figures
+
+        out = residual_figures(self.estimate)
+        out["edges"] = self.estimate.figures.get("edges", {})
+        return out
+
+    def truth_errors(self) -> dict[str, dict[str, Any]] | None:
+        """Per sensor, the estimate's error against an emulated recording's true signature
+        (mean and order 1 removed; rad), None without a truth."""
+        from orbitrig.calibration.procedure import compare_with_truth
+
+        tr = self.arrays.truth
+        if tr is None or not tr.signature:
+            return None
+        return compare_with_truth(self.estimate, tr.signature)
+
+    @property
+    def text(self) -> str:
+        """Where the table came from, in one line."""
+        e = self.estimate
+        return (f"self-calibrated from this recording ({e.method} method, {e.revolutions} "
+                "revolutions)")
+
+
+def calibrate(recording: RecordingArrays | str | Path,
+              options: CalibrationOptions = CalibrationOptions()) -> CalibrationRun:
+    """Estimate the encoder signature from a recording at roughly constant speed and make the
+    calibration table (corrections in rad per edge). Raises ``EstimationError`` when the
+    recording cannot give one (too short, wrong rig, too few sensors for the joint method)."""
+    from orbitrig.calibration.procedure import estimate_from_edges, make_table
+    from orbitrig.calibration.signature import KNOTS_PER_REV
+
+    arrays = _arrays(recording)
+    method = options.method or ("joint" if len(arrays.edges) > 1 else "single")
+    est = estimate_from_edges(
+        arrays.rig, arrays.edges, arrays.start_tick, arrays.clock_hz, method=method,
+        gaps=arrays.gaps, direction=options.direction,
+        knots_per_rev=KNOTS_PER_REV if options.knots_per_rev is None else options.knots_per_rev,
+        window=options.window, check_period=options.check_period)
+    table = make_table(est, arrays.rig, source_file=arrays.path.name,
+                       source_sha256=file_sha256(arrays.path), orbitrig_version=version())
+    return CalibrationRun(table=table, estimate=est, arrays=arrays)
+
+
+def table_for(arrays: RecordingArrays, calibration: CalibrationTable | str | Path | None,
+              ignore_serial: bool = False) -> tuple[CalibrationTable | None, str]:
+    """The calibration table to apply to ``arrays`` and a line saying where it came from.
+
+    ``calibration``: a table, a table file, ``"none"`` (nominal edge angles) or None (estimate
+    one from this recording: joint method with two or more sensors, as ``orbitrig calibrate``
+    would). ``ignore_serial`` applies a table whose encoder serial differs from the rig's."""
+    from orbitrig.calibration.table import CalibrationTable
+    from orbitrig.calibration.table import load as load_table
+
+    if isinstance(calibration, CalibrationTable):
+        return calibration, (f"{calibration.path or 'table'} ({calibration.method} method, made "
+                             f"{calibration.created or '?'})")
+    if calibration is not None and str(calibration).lower() == "none":
+        return None, "none (nominal edge angles; the revolution average removes the signature)"
+    if calibration is not None:
+        table = load_table(calibration, rig=arrays.rig, sensors=list(arrays.edges),
+                           allow_serial_mismatch=ignore_serial)
+        return table, f"{calibration} ({table.method} method, made {table.created or '?'})"
+    run = calibrate(arrays, CalibrationOptions(method=None))
+    return run.table, f"{run.text}; pass --calibration CAL.json to use a table"
+
+
+# --- the orbit -----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class OrbitOptions:
+    """How the orbit is reconstructed (``orbitrig orbit``'s options).
+
+    ``exact``: solve Eq. 11 exactly instead of the small-displacement Eq. 17;
+    ``interpolation``: ``"cubic"`` or ``"pchip"`` onto the common time base; ``rate_hz``: its
+    rate (None: the fastest edge rate); ``ignore_serial``: apply a table made on another
+    encoder serial."""
+
+    exact: bool = False
+    interpolation: str = "cubic"
+    rate_hz: float | None = None
+    ignore_serial: bool = False
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> OrbitOptions:
+        """The orbit options among a manifest's ``[diagnosis]`` values (``exact``,
+        ``interpolation``, ``rate``, ``ignore_serial``); other keys are ignored."""
+        return cls(exact=bool(values.get("exact", False)),
+                   interpolation=str(values.get("interpolation", "cubic")),
+                   rate_hz=None if values.get("rate") is None else float(values["rate"]),
+                   ignore_serial=bool(values.get("ignore_serial", False)))
+
+    def __post_init__(self) -> None:
+        if self.interpolation not in ("cubic", "pchip"):
+            raise UsageError(f"interpolation {self.interpolation!r}: cubic or pchip")
+        if self.rate_hz is not None and not self.rate_hz > 0:
+            raise UsageError(f"rate {self.rate_hz}: the time base's rate must be > 0 Hz")
+
+
+def orbit(arrays: RecordingArrays, table: CalibrationTable | None,
+          options: OrbitOptions = OrbitOptions()) -> Orbit:
+    """Calibrated angles of every sensor, then the orbit θ0(t), X(t), Y(t) (s, rad, m) on a
+    common time base; the orbit's ``warnings`` start with what the recording's faults mean.
+    ``table`` None uses the nominal edge angles."""
+    from orbitrig.analysis.orbit import reconstruct
+    from orbitrig.calibration.procedure import angles_from_edges
+
+    if len(arrays.edges) < 3:
+        raise UsageError(f"{arrays.path}: {len(arrays.edges)} angle sensors with edges "
+                         f"({', '.join(arrays.edges) or 'none'}); an orbit needs 3 or more")
+    angles = angles_from_edges(arrays.rig, arrays.edges, arrays.start_tick, arrays.clock_hz,
+                               table=table, gaps=arrays.gaps,
+                               allow_mismatch=options.ignore_serial)
+    names = list(angles)
+    rig = arrays.rig
+    result = reconstruct([angles[n].t for n in names], [angles[n].angle for n in names],
+                         [rig.sensor(n).angle_rad for n in names], rig.encoder.radius_m,
+                         names=names, rate_hz=options.rate_hz, exact=options.exact,
+                         method=options.interpolation)
+    notes = list(arrays.notes)
+    for n, a in angles.items():
+        missing = int(a.count[-1] - a.count[0] + 1 - a.count.size) if a.count.size else 0
+        if missing:
+            notes.append(f"{n}: {missing} missing edges in {len(a.run_shifts) - 1} gap(s); "
+                         "the runs after them are re-synchronised on the signature")
+        if a.glitch_pulses or a.out_of_order:
+            notes.append(f"{n}: dropped {a.glitch_pulses} glitch pulses and {a.out_of_order} "
+                         "damaged (out-of-order) edges")
+    result.warnings[:0] = notes
+    return result
+
+
+def probe_orbit_of(arrays: RecordingArrays) -> ProbeOrbit | None:
+    """The probe orbit (m) from two or more probes with samples, else None."""
+    from orbitrig.analysis.probes import probe_orbit
+
+    names = [p.name for p in arrays.rig.probes if p.name in arrays.analog_t
+             and arrays.analog_t[p.name].size >= 16]
+    if len(names) < 2:
+        return None
+    ps = [next(p for p in arrays.rig.probes if p.name == n) for n in names]
+    return probe_orbit([arrays.analog_t[n] for n in names], [arrays.analog_code[n] for n in names],
+                       [p.angle_rad for p in ps], [p.metres_per_code for p in ps], names)
+
+
+def speed_rpm(result: Orbit) -> float:
+    """Mean speed over the orbit's valid stretch (rpm)."""
+    s = result.longest_valid()
+    th, t = result.theta0[s], result.t[s]
+    return abs(float(th[-1] - th[0])) / float(t[-1] - t[0]) * 30 / math.pi
+
+
+def orbit_summary(result: Orbit, calibration_text: str, arrays: RecordingArrays
+                  ) -> dict[str, Any]:
+    """The figures ``orbitrig orbit --json`` prints (SI units)."""
+    xr, yr = result.rms()
+    return {
+        "recording": str(arrays.path),
+        "sensors": [{"name": n, "angle_deg": arrays.rig.sensor(n).angle_deg}
+                    for n in result.sensors],
+        "radius_m": result.radius_m,
+        "condition_number": result.condition_number,
+        "exact": result.exact,
+        "x_rms_m": xr, "y_rms_m": yr,
+        "duration_s": result.duration_s, "samples": int(result.t.size), "rate_hz": result.rate_hz,
+        "valid_fraction": float(result.valid.mean()),
+        "speed_rpm": speed_rpm(result),
+        "residual_rms_rad": result.residual_rms_rad,
+        "calibration": calibration_text,
+        "gaps": arrays.gap_summary,
+        "warnings": list(result.warnings),
+    }
+
+
+def export_orbit(path: str | Path, result: Orbit, calibration_text: str, source: Path) -> Path:
+    """Write the orbit to HDF5: /orbit/{t, theta0, x, y, valid} with units as attributes."""
+    import h5py
+
+    p = Path(path)
+    try:
+        with h5py.File(p, "w") as f:
+            g = f.create_group("orbit")
+            for name, data, unit in (("t", result.t, "s"), ("theta0", result.theta0, "rad"),
+                                     ("x", result.x, "m"), ("y", result.y, "m")):
+                ds = g.create_dataset(name, data=np.asarray(data, np.float64))
+                ds.attrs["unit"] = unit
+            g.create_dataset("valid", data=result.valid.astype(np.uint8))
+            g.attrs["sensors"] = ",".join(result.sensors)
+            g.attrs["sensor_angles_deg"] = np.degrees(result.sensor_angles_rad)
+            g.attrs["radius_m"] = result.radius_m
+            g.attrs["condition_number"] = result.condition_number
+            g.attrs["exact"] = bool(result.exact)
+            g.attrs["calibration"] = calibration_text
+            g.attrs["source_recording"] = str(source)
+            g.attrs["frame"] = ("sensors' frame at the encoder plane (x along theta = 0); X, Y "
+                                "about their mean position")
+    except OSError as exc:
+        raise OutputError(f"{p}: cannot write the orbit ({exc.strerror or exc})") from None
+    return p
+
+
+# --- diagnosis -----------------------------------------------------------------------------
+
+def parse_band(text: str, option: str) -> tuple[float, float]:
+    """A band ``LO:HI`` in Hz; ``option`` names where it came from in the error."""
+    try:
+        lo, hi = (float(x) for x in str(text).split(":"))
+    except ValueError:
+        raise UsageError(f"{option} {text!r}: give a band as LO:HI in Hz, e.g. 380:460") from None
+    if not 0 < lo < hi:
+        raise UsageError(f"{option} {text!r}: need 0 < LO < HI")
+    return lo, hi
+
+
+def parse_harmonics(text: str, option: str = "--harmonics") -> tuple[int, ...]:
+    """Harmonic numbers from ``2-10`` or ``2,3,5``."""
+    try:
+        if "-" in text:
+            a, b = (int(x) for x in text.split("-"))
+            ks = tuple(range(a, b + 1))
+        else:
+            ks = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise UsageError(f"{option} {text!r}: give a range like 2-10 or a list like 2,3,5") \
+            from None
+    if not ks or min(ks) < 1:
+        raise UsageError(f"{option} {text!r}: harmonics are whole numbers >= 1")
+    return ks
+
+
+@dataclass(frozen=True)
+class DiagnosisOptions:
+    """Options of the diagnosis chain (``orbitrig diagnose``'s), with its defaults.
+
+    ``bearing``: the ``[[bearing]]`` to diagnose (None: the rig's test bearing); ``ring``:
+    ``"inner"``/``"outer"`` (None: the bearing's stationary ring); ``fault_order``: the
+    theoretical fault order (None: from the geometry); ``search_halfwidth``: the search's
+    half-width δ in orders (None: 3 % of the fault order); ``fault_method``: ``"comb"`` or a
+    harmonic number K; ``harmonics``: the harmonics summed in I; ``samples_per_rev``: the angle
+    grid (None: the edge density); ``segment_revs``: Welch segment length (revolutions);
+    ``probe_notch``: ``"auto"``, ``()`` (none) or bands (Hz); ``orbit_notch``: bands removed
+    from the angle-sensor orbit (Hz); ``use_probes``: diagnose the probes too."""
+
+    bearing: str | None = None
+    ring: str | None = None
+    fault_order: float | None = None
+    search_halfwidth: float | None = None
+    fault_method: str | int = "comb"
+    harmonics: tuple[int, ...] = tuple(range(2, 11))
+    samples_per_rev: int | None = None
+    segment_revs: float = 16.0
+    probe_notch: str | tuple[tuple[float, float], ...] = "auto"
+    orbit_notch: tuple[tuple[float, float], ...] = ()
+    use_probes: bool = True
+
+    def __post_init__(self) -> None:
+        if self.ring not in (None, "inner", "outer"):
+            raise UsageError(f"--ring {self.ring!r}: inner or outer")
+        if self.fault_order is not None and not self.fault_order > 0:
+            raise UsageError(f"--fault-order {self.fault_order}: must be > 0")
+        if isinstance(self.fault_method, str) and self.fault_method != "comb":
+            raise UsageError(f"--fault-method {self.fault_method!r}: comb or a harmonic number")
+        if isinstance(self.probe_notch, str) and self.probe_notch != "auto":
+            raise UsageError(f"--probe-notch {self.probe_notch!r}: auto, none or LO:HI bands")
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], names: str = "options"
+                     ) -> DiagnosisOptions:
+        """Options from the strings of a command line or a manifest's ``[diagnosis]``:
+        ``harmonics`` ``"2-10"``, ``probe_notch``/``orbit_notch`` lists of ``"LO:HI"`` (or
+        ``["auto"]``/``["none"]``), ``fault_method`` ``"comb"`` or a harmonic number,
+        ``no_probes``; keys that are not diagnosis options are ignored (the orbit's).
+        ``names``: how errors name a value, ``"options"`` (``--orbit-notch``) or ``"keys"``
+        (``orbit_notch``)."""
+        def label(k: str) -> str:
+            return k if names == "keys" else "--" + k.replace("_", "-")
+
+        kw: dict[str, Any] = {}
+        known = {f.name for f in fields(cls)}
+        for k, v in values.items():
+            if v is None:
+                continue
+            if k == "harmonics":
+                kw[k] = tuple(v) if isinstance(v, (tuple, list)) else \
+                    parse_harmonics(str(v), label(k))
+            elif k == "fault_method":
+                m: str | int = v if isinstance(v, int) else str(v)
+                if m != "comb" and not isinstance(m, int):
+                    try:
+                        m = int(m)
+                    except ValueError:
+                        raise UsageError(f"{label(k)} {v!r}: comb or a harmonic number") \
+                            from None
+                kw[k] = m
+            elif k in ("probe_notch", "orbit_notch"):
+                items = [v] if isinstance(v, str) else list(v)
+                if k == "probe_notch" and items in ([], ["auto"]):
+                    kw[k] = "auto"
+                elif k == "probe_notch" and items == ["none"]:
+                    kw[k] = ()
+                else:
+                    kw[k] = tuple(parse_band(x, label(k)) for x in items)
+            elif k == "no_probes":
+                kw["use_probes"] = not v
+            elif k in known:
+                kw[k] = v
+        return cls(**kw)
+
+    def bearing_of(self, rig: Rig) -> Bearing:
+        """The bearing these options diagnose on ``rig``."""
+        if self.bearing:
+            for b in rig.bearings:
+                if b.name == self.bearing:
+                    return b
+            raise UsageError(f"--bearing {self.bearing}: the rig has no [[bearing]] of that "
+                             f"name (has: {', '.join(b.name for b in rig.bearings) or 'none'})")
+        b = rig.test_bearing()
+        if b is None:
+            raise UsageError(f"{rig.source}: no [[bearing]] with role = \"test\"; pass "
+                             "--bearing NAME")
+        return b
+
+    def settings(self, rig: Rig) -> tuple[Settings, Bearing, str]:
+        """The analysis settings for ``rig``; also the bearing and the ring."""
+        from orbitrig.analysis.diagnosis import Settings
+
+        b = self.bearing_of(rig)
+        ring = self.ring or ("inner" if b.rotating_ring == "outer" else "outer")
+        f0 = self.fault_order if self.fault_order is not None else b.fault_order(ring)
+        if not f0 > 0:
+            raise UsageError(f"--fault-order {f0}: must be > 0")
+        s = Settings(fault_order=f0, n_elements=b.n_elements,
+                     samples_per_rev=self.samples_per_rev,
+                     search_halfwidth=self.search_halfwidth, fault_method=self.fault_method,
+                     indicator_harmonics=self.harmonics, segment_revs=self.segment_revs,
+                     orbit_notch_hz=self.orbit_notch, probe_notch_hz=self.probe_notch)
+        return s, b, ring
+
+
+@dataclass
+class DiagnosisRun:
+    """A diagnosed recording: the analysis result, the orbit it came from, the table applied,
+    what ``orbitrig diagnose --json`` prints (``summary``) and the report's fact lines."""
+
+    diagnosis: Diagnosis
+    orbit: Orbit
+    table: CalibrationTable | None
+    calibration_text: str
+    summary: dict[str, Any]
+    facts: list[tuple[str, str]]
+    arrays: RecordingArrays
+
+
+def truth_comparison(d: Diagnosis, arrays: RecordingArrays) -> dict[str, Any] | None:
+    """Comparison with an emulated recording's truth (None for hardware recordings)."""
+    from orbitrig.analysis.diagnosis import compare_with_truth
+
+    tr = arrays.truth
+    if tr is None:
+        return None
+    out: dict[str, Any] = {"fault_order": tr.fault_order,
+                           "defect_angle_deg": tr.attrs.get("defect_angle_deg"),
+                           "healthy": bool(tr.attrs.get("healthy", tr.fault_order is None))}
+    f0 = tr.fault_order or d.fault_order_used
+    band = (d.settings.band_harmonics + 0.5) * f0
+    out["angle_sensors"] = compare_with_truth(d.angle, tr.t, tr.x, tr.y, band)
+    if d.probes is not None:
+        out["probes"] = compare_with_truth(d.probes, tr.t, tr.x, tr.y, band)
+    if tr.fault_order is not None:
+        out["fault_order_error"] = d.fault.estimated - tr.fault_order
+    if out["defect_angle_deg"] is not None and not out["healthy"]:
+        e = d.angle.ellipse
+        err = (e.direction_deg - float(out["defect_angle_deg"]) + 180) % 360 - 180
+        out["direction_error_deg"] = err
+        out["axis_error_deg"] = (err + 90) % 180 - 90
+        out["excursions"] = excursions_word(e.sided, err)
+    return out
+
+
+def excursions_word(sided: bool, error_deg: float) -> str:
+    """Where the larger excursions lie against the defect: ``towards``, ``away from`` or
+    ``either way`` (no clear side: pulses as long as the gaps, or no defect)."""
+    if not sided:
+        return "either way"
+    return "towards" if abs(error_deg) < 90 else "away from"
+
+
+def facts_of(d: Diagnosis, arrays: RecordingArrays, calibration_text: str, rpm: float,
+             truth: dict[str, Any] | None, bearing: Bearing, ring: str
+             ) -> list[tuple[str, str]]:
+    """Lines describing a run (for the report and the console)."""
+    f = d.fault
+    facts = [("recording", f"{arrays.path} ({arrays.duration_s:.2f} s at {rpm:.1f} rpm)"),
+             ("calibration", calibration_text),
+             ("bearing", f"{bearing.name} ({bearing.kind}, {bearing.n_elements} elements), "
+                         f"{ring}-ring fault order {f.theoretical:.4f} (theory)"),
+             ("fault order", f"{f.estimated:.4f} estimated ({f.method}, peak ratio "
+                             f"{f.peak_ratio:.3g}: "
+                             f"{'a line stands out' if f.detected else 'no line stands out'}); "
+                             f"cage order {d.cage_order:.4f}")]
+    if d.probe_notch_hz:
+        facts.append(("probe notch", ", ".join(f"{lo:.0f}-{hi:.0f} Hz"
+                                               for lo, hi in d.probe_notch_hz)))
+    if truth is not None:
+        a = truth["angle_sensors"]
+        line = (f"non-synchronous orbit vs truth (≤ {a['max_order']:.1f} orders): correlation "
+                f"{a['correlation']:.4f}, RMS error {100 * a['rms_error_rel']:.1f} %")
+        if truth.get("fault_order") is not None:
+            line += f"; true fault order {truth['fault_order']:.4f}"
+        if "axis_error_deg" in truth:
+            line += (f"; defect at {float(truth['defect_angle_deg']):.1f}° (axis error "
+                     f"{truth['axis_error_deg']:+.1f}°, larger excursions "
+                     f"{truth['excursions']} it)")
+        facts.append(("truth", line))
+    return facts
+
+
+def diagnose(recording: RecordingArrays | str | Path,
+             calibration: CalibrationTable | str | Path | None = None,
+             options: DiagnosisOptions = DiagnosisOptions(),
+             orbit_options: OrbitOptions = OrbitOptions()) -> DiagnosisRun:
+    """Calibrate (or apply ``calibration``: see :func:`table_for`), reconstruct the orbit and
+    diagnose one recording: fault order, cage order, the ellipse's semi-major axis L (m), the
+    defect direction and the spectral indicator I, from the angle sensors and the probes."""
+    from orbitrig.analysis.diagnosis import diagnose as diagnose_orbit
+
+    arrays = _arrays(recording)
+    settings, bearing, ring = options.settings(arrays.rig)
+    table, cal_text = table_for(arrays, calibration, orbit_options.ignore_serial)
+    result = orbit(arrays, table, orbit_options)
+    probes = probe_orbit_of(arrays) if options.use_probes else None
+    d = diagnose_orbit(result, settings, probes)
+    d.notes[:0] = list(result.warnings)
+    rpm = speed_rpm(result)
+    truth = truth_comparison(d, arrays)
+    out = {"recording": str(arrays.path), **d.summary(), "speed_rpm": rpm,
+           "duration_s": result.duration_s, "condition_number": result.condition_number,
+           "sensors": list(result.sensors), "bearing": bearing.name, "ring": ring,
+           "calibration": cal_text, "gaps": arrays.gap_summary}
+    if truth is not None:
+        out["truth"] = truth
+    return DiagnosisRun(diagnosis=d, orbit=result, table=table, calibration_text=cal_text,
+                        summary=out, facts=facts_of(d, arrays, cal_text, rpm, truth, bearing,
+                                                    ring), arrays=arrays)

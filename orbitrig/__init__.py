@@ -1,0 +1,1 @@
+"""orbitrig: acquisition, calibration and orbit analysis for angle-sensor bearing rigs."""
