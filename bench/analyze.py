@@ -34,7 +34,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from bench._common import best_of, parser, peak_rss_mb, report  # noqa: E402
 from orbitrig.calibration.procedure import angles_from_edges, estimate_from_edges, make_table  # noqa: E402
 from orbitrig.host.acquire import acquire  # noqa: E402
-from orbitrig.host.pipeline import orbit, probe_orbit_of, read_recording  # noqa: E402
+from orbitrig.host.pipeline import orbit_with_table, probe_orbit_of, read_recording  # noqa: E402
 from orbitrig.host.rio import open_session  # noqa: E402
 from orbitrig.analysis.diagnosis import Settings, diagnose  # noqa: E402
 from orbitrig.analysis.orbit import reconstruct  # noqa: E402
@@ -80,7 +80,7 @@ def main() -> None:
                            rig.encoder.radius_m, names=names)
 
     t_orbit = best_of(_orbit, args.repeat)
-    orbit_ = orbit(arrays, table)
+    orbit_ = orbit_with_table(arrays, table)
     t_probes = best_of(lambda: probe_orbit_of(arrays), args.repeat)
     po = probe_orbit_of(arrays)
     b = rig.test_bearing()

@@ -33,7 +33,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CalibrationOptions", "CalibrationRun", "DiagnosisOptions", "DiagnosisRun", "OrbitOptions",
-    "RecordingArrays", "calibrate", "diagnose", "orbit", "parse_band", "parse_harmonics",
+    "RecordingArrays", "calibrate", "diagnose", "orbit", "orbit_with_table", "parse_band",
+    "parse_harmonics",
     "probe_orbit_of", "read_recording", "recording_notes", "speed_rpm", "table_for",
 ]
 
@@ -278,8 +279,20 @@ class OrbitOptions:
             raise UsageError(f"rate {self.rate_hz}: the time base's rate must be > 0 Hz")
 
 
-def orbit(arrays: RecordingArrays, table: CalibrationTable | None,
+def orbit(recording: RecordingArrays | str | Path,
+          calibration: CalibrationTable | str | Path | None = None,
           options: OrbitOptions = OrbitOptions()) -> Orbit:
+    """The shaft orbit θ0(t), X(t), Y(t) (s, rad, m) of a recording, on a common time base.
+
+    ``calibration``: a table, a table file, ``"none"`` (nominal edge angles) or None (estimate one
+    from the recording itself, see :func:`table_for`)."""
+    arrays = _arrays(recording)
+    table, _ = table_for(arrays, calibration, options.ignore_serial)
+    return orbit_with_table(arrays, table, options)
+
+
+def orbit_with_table(arrays: RecordingArrays, table: CalibrationTable | None,
+                     options: OrbitOptions = OrbitOptions()) -> Orbit:
     """Calibrated angles of every sensor, then the orbit θ0(t), X(t), Y(t) (s, rad, m) on a
     common time base; the orbit's ``warnings`` start with what the recording's faults mean.
     ``table`` None uses the nominal edge angles."""
@@ -608,7 +621,7 @@ def diagnose(recording: RecordingArrays | str | Path,
     arrays = _arrays(recording)
     settings, bearing, ring = options.settings(arrays.rig)
     table, cal_text = table_for(arrays, calibration, orbit_options.ignore_serial)
-    result = orbit(arrays, table, orbit_options)
+    result = orbit_with_table(arrays, table, orbit_options)
     probes = probe_orbit_of(arrays) if options.use_probes else None
     d = diagnose_orbit(result, settings, probes)
     d.notes[:0] = list(result.warnings)

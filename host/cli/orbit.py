@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.json and args.calibration is None:
         print("calibrating the encoder from the recording (joint method)...", file=sys.stderr)
     table, cal_text = pipeline.table_for(arrays, args.calibration, args.ignore_serial)
-    orbit = pipeline.orbit(arrays, table, options)
+    orbit = pipeline.orbit_with_table(arrays, table, options)
     fig = pipeline.orbit_summary(orbit, cal_text, arrays)
     written = []
     if args.export:
