@@ -2,7 +2,7 @@
 capture clock's ticks as seconds, and the progress bar of long computations.
 
 This module imports nothing else of orbitrig (every layer may import it) and only the standard
-library and numpy at import time.
+library at import time (the command line reads the version before anything numerical loads).
 """
 
 from __future__ import annotations
@@ -11,10 +11,11 @@ import hashlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["ProgressTask", "file_sha256", "progress", "ticks_to_seconds", "version"]
 
@@ -46,6 +47,8 @@ def ticks_to_seconds(tick: ArrayLike, start_tick: int, clock_hz: float) -> NDArr
 
     The subtraction is done in int64 first, so a 40-bit timestamp keeps every tick (a float64
     of the raw tick would lose the last bits after about 1.3 days at 80 MHz)."""
+    import numpy as np
+
     if not clock_hz > 0:
         raise ValueError(f"clock_hz must be > 0 Hz, got {clock_hz}")
     return (np.asarray(tick, dtype=np.int64) - np.int64(start_tick)) / float(clock_hz)

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from orbitrig.host.drive import RAD_S_PER_RPM, DriveError, DriveHook
-from orbitrig.host.icmq import SensorConfigHook
+from typing import Any
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,11 +29,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="do not read back the sensors' iC-MQ configuration ([[sensor]] port)")
 
 
-def hooks(args: argparse.Namespace, emulated: bool) -> list:
+def hooks(args: argparse.Namespace, emulated: bool) -> list[Any]:
     """The acquisition hooks the options ask for. The drive is recorded when the rig file has a
     [drive] (with --scenario only when --drive or --speed asks: the emulator's shaft does not
     follow the simulated drive); sensors are read when they name a port."""
-    out: list = []
+    from orbitrig.host.drive_can import RAD_S_PER_RPM
+    from orbitrig.host.drive_telemetry import DriveHook
+    from orbitrig.host.errors import DriveError
+    from orbitrig.host.icmq import SensorConfigHook
+
+    out: list[Any] = []
     if not args.no_sensor_config:
         out.append(SensorConfigHook())
     if args.speed is not None and args.drive is False:

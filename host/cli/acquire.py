@@ -14,12 +14,15 @@ from __future__ import annotations
 import argparse
 import tomllib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from orbitrig.fpga.rig import Rig
-from orbitrig.host.acquire import AcquisitionSummary, record
 from orbitrig.host.cli import _devices
+from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json
 from orbitrig.host.errors import AcquisitionError
+
+if TYPE_CHECKING:
+    from orbitrig.host.acquire import AcquisitionSummary
 
 
 def _positive(text: str) -> float:
@@ -62,7 +65,7 @@ def _option(text: str) -> tuple[str, object]:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("acquire", help="record a test (emulator or real board) into an HDF5 file",
+    p = sub.add_parser("acquire", help=COMMANDS["acquire"],
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--scenario", metavar="S.toml",
@@ -103,6 +106,9 @@ def _scenario_duration(path: Path) -> float | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from orbitrig.fpga.rig import Rig
+    from orbitrig.host.acquire import record
+
     options = dict(args.resource_option)
     rig = None
     duration = args.duration

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from orbitrig.calibration.defaults import KNOTS_PER_REV
+from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json
 from orbitrig.host.errors import OutputError
 
@@ -27,8 +28,7 @@ SPEED_WARN_RATIO = 1.10
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("calibrate", help="estimate the encoder signature, write a calibration "
-                       "table", description=__doc__,
+    p = sub.add_parser("calibrate", help=COMMANDS["calibrate"], description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("recording", metavar="REC.h5", help="a recording at roughly constant speed")
     p.add_argument("-o", "--output", metavar="CAL.json", required=True,
@@ -93,9 +93,9 @@ def _warnings(est: SignatureEstimate) -> list[str]:
     if lo > 0 and hi / lo > SPEED_WARN_RATIO:
         w.append(f"speed varied from {lo:.1f} to {hi:.1f} rpm: calibrate at a constant speed "
                  "(the signature of a speed-dependent sensor lag is averaged over this range)")
-    if est.figures.get("direction_conflict"):
+    if est.stats.get("direction_conflict"):
         w.append("the sensor layout says the shaft turned the other way than --direction")
-    if est.figures.get("layout_direction") is None and len(est.sensors) > 1:
+    if est.stats.get("layout_direction") is None and len(est.sensors) > 1:
         w.append("the sensor layout cannot tell the direction of rotation; +1 assumed")
     if est.revolutions < 20:
         w.append(f"only {est.revolutions} complete revolutions: record at least 60 for "
@@ -148,7 +148,7 @@ def _plot(png: str, est: SignatureEstimate, truth: dict[str, Any] | None) -> Non
     import numpy as np
 
     from orbitrig.calibration.procedure import count_order
-    from orbitrig.calibration.signature import remove_low_orders
+    from orbitrig.calibration.spectral import remove_low_orders
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

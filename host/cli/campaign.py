@@ -15,17 +15,18 @@ import argparse
 import sys
 import time
 
-from rich.console import Console
-from rich.markup import escape
-from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                           TimeRemainingColumn)
+from typing import TYPE_CHECKING, Any
 
-from orbitrig.host.campaign import CampaignError, finish, plan_campaign, run_campaign
+from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json
+from orbitrig.host.errors import CampaignError
+
+if TYPE_CHECKING:
+    from orbitrig.host.campaign import Plan
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("campaign", help="run a study of many recordings on Dask",
+    p = sub.add_parser("campaign", help=COMMANDS["campaign"],
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("manifest", metavar="MANIFEST.toml", help="the campaign manifest")
     p.add_argument("-o", "--output", required=True, metavar="DIR",
@@ -48,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _list(plan) -> None:
+def _list(plan: Plan) -> None:
     done = {it.id for it in plan.done}
     width = max(len(it.id) for it in plan.manifest.items)
     for it in plan.manifest.items:
@@ -60,6 +61,13 @@ def _list(plan) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+
+    from orbitrig.host.campaign import finish, plan_campaign, run_campaign
+
     if args.workers is not None and args.workers < 1:
         raise CampaignError(f"--workers {args.workers}: give 1 or more")
     console = Console(stderr=True, highlight=False)
@@ -91,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
             task = progress.add_task(plan.manifest.name, total=n)
             progress.start()
 
-    def on_row(row: dict) -> None:
+    def on_row(row: dict[str, Any]) -> None:
         if quiet:
             return
         if row.get("status") != "ok":

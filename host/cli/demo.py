@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json, examples_dir
 from orbitrig.host.cli.diagnose import add_diagnosis_args, diagnosis_options
 from orbitrig.host.errors import HostError
@@ -31,7 +32,7 @@ SCENARIOS = (("healthy", "paper-bench-healthy.toml"), ("defect", "paper-bench.to
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="run the whole chain on the built-in emulator",
+    p = sub.add_parser("demo", help=COMMANDS["demo"],
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-o", "--output", default="orbitrig-demo", metavar="DIR",
                    help="folder for the recordings, calibration table and report "

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json
 from orbitrig.host.cli.orbit import add_calibration_args, orbit_options
 from orbitrig.host.errors import OutputError
@@ -67,7 +68,7 @@ def diagnosis_options(args: argparse.Namespace) -> DiagnosisOptions:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("diagnose", help="bearing-fault indicators from a recording",
+    p = sub.add_parser("diagnose", help=COMMANDS["diagnose"],
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("recording", metavar="REC.h5", help="the recording")
     add_calibration_args(p)

@@ -17,13 +17,20 @@ import time
 from pathlib import Path
 
 from orbitrig.fpga.rig import Rig
+from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json
-from orbitrig.host.drive import (RAD_S_PER_RPM, SIMULATED_DRIVE_TIMEOUT_S, Drive, DriveError,
-                        DriveSample, start_simulated_drive)
+from orbitrig.host.drive_can import (
+    RAD_S_PER_RPM,
+    SIMULATED_DRIVE_TIMEOUT_S,
+    Drive,
+    DriveSample,
+    start_simulated_drive,
+)
+from orbitrig.host.errors import DriveError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("drive", help="rig drive over CAN: status, set-speed, stop, reset",
+    p = sub.add_parser("drive", help=COMMANDS["drive"],
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
 
@@ -100,7 +107,7 @@ class _Session:
 
     def __init__(self, args: argparse.Namespace) -> None:
         self.bus = _bus(args)
-        # a drive simulated in this process waits for this process's CPU (see orbitrig.host.drive)
+        # a drive simulated in this process waits for its CPU (see orbitrig.host.drive_can)
         sim_default = SIMULATED_DRIVE_TIMEOUT_S if args.sim else None
         online = args.online_timeout if args.online_timeout is not None else sim_default or 1.0
         if online <= 0:

@@ -6,12 +6,16 @@ from __future__ import annotations
 
 import argparse
 
+from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json
-from orbitrig.host.recording import Recording
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from orbitrig.host.recording import Recording
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("info", help="summarise a recording", description=__doc__)
+    p = sub.add_parser("info", help=COMMANDS["info"], description=__doc__)
     p.add_argument("recording", metavar="REC.h5", help="the recording")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--verify", action="store_true",
@@ -21,6 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from orbitrig.host.recording import Recording
+
     with Recording.open(args.recording) as rec:
         info = rec.summary()
         problems = rec.verify() if args.verify else None
@@ -34,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     return 1 if problems else 0
 
 
-def _print(rec: Recording, info: dict, list_events: bool) -> None:
+def _print(rec: Recording, info: dict[str, Any], list_events: bool) -> None:
     state = "complete" if info["complete"] else "INCOMPLETE (still being written, or the " \
         "acquisition was killed: data up to its last flush)"
     print(f"{info['path']}: orbitrig recording {info['format_version']}, {state}")

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import check_output, emit_json, save_png
 
 if TYPE_CHECKING:
@@ -45,7 +46,7 @@ def orbit_options(args: argparse.Namespace) -> OrbitOptions:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("orbit", help="reconstruct the shaft orbit from the angle sensors",
+    p = sub.add_parser("orbit", help=COMMANDS["orbit"],
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("recording", metavar="REC.h5", help="the recording")
     add_calibration_args(p)

@@ -16,15 +16,16 @@ import sys
 from pathlib import Path
 
 from orbitrig.host import icmq_registers as R
+from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json
+from orbitrig.host.errors import SensorConfigError, SensorError
 from orbitrig.host.icmq import ICMQ, Difference
 from orbitrig.host.icmq_bridge import DEFAULT_BAUD, open_bridge
 from orbitrig.host.icmq_config import SensorConfig
-from orbitrig.host.icmq_errors import SensorConfigError, SensorError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sensor", help="configure and check an angle sensor's iC-MQ (serial bridge)",
+    p = sub.add_parser("sensor", help=COMMANDS["sensor"],
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
 
