@@ -180,10 +180,10 @@ class CalibrationRun:
 
     def summary(self) -> dict[str, Any]:
         """The figures ``orbitrig calibrate --json`` prints about the estimate (rad, rpm, s)."""
-        from orbitrig.calibration.procedure import residual_figures
+        from orbitrig.calibration.procedure import estimate_summary
 
-        out = residual_figures(self.estimate)
-        out["edges"] = self.estimate.figures.get("edges", {})
+        out = estimate_summary(self.estimate)
+        out["edges"] = self.estimate.stats.get("edges", {})
         return out
 
     def truth_errors(self) -> dict[str, dict[str, Any]] | None:
@@ -210,7 +210,7 @@ def calibrate(recording: RecordingArrays | str | Path,
     calibration table (corrections in rad per edge). Raises ``EstimationError`` when the
     recording cannot give one (too short, wrong rig, too few sensors for the joint method)."""
     from orbitrig.calibration.procedure import estimate_from_edges, make_table
-    from orbitrig.calibration.signature import KNOTS_PER_REV
+    from orbitrig.calibration.defaults import KNOTS_PER_REV
 
     arrays = _arrays(recording)
     method = options.method or ("joint" if len(arrays.edges) > 1 else "single")
@@ -508,11 +508,11 @@ class DiagnosisOptions:
                     return b
             raise UsageError(f"--bearing {self.bearing}: the rig has no [[bearing]] of that "
                              f"name (has: {', '.join(b.name for b in rig.bearings) or 'none'})")
-        b = rig.test_bearing()
-        if b is None:
+        test = rig.test_bearing()
+        if test is None:
             raise UsageError(f"{rig.source}: no [[bearing]] with role = \"test\"; pass "
                              "--bearing NAME")
-        return b
+        return test
 
     def settings(self, rig: Rig) -> tuple[Settings, Bearing, str]:
         """The analysis settings for ``rig``; also the bearing and the ring."""

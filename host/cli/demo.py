@@ -144,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
                    "timings_s": steps.times,
                    "total_s": time.perf_counter() - steps.t0, "files": [str(p) for p in written]})
         return 0
+    assert console is not None      # set unless --json, which returned above
     _print_summary(console, summary, verdict, written, steps)
     return 0
 
@@ -157,9 +158,9 @@ def _print_summary(console: Console, s: dict[str, Any], verdict: dict[str, Any],
     from rich.table import Table
 
     t = Table(title=f"[{steps.n}/{steps.total}] summary")
-    for col, just in (("figure", "left"), ("healthy", "right"), ("defect 2.8 mm", "right"),
-                      ("truth", "right")):
-        t.add_column(col, justify=just)
+    t.add_column("figure", justify="left")
+    for col in ("healthy", "defect 2.8 mm", "truth"):
+        t.add_column(col, justify="right")
     h, d = s["healthy"], s["defect"]
     tr = d.get("truth") or {}
     t.add_row(f"fault order, theory {d['fault_order_theoretical']:.3f}",
@@ -180,14 +181,14 @@ def _print_summary(console: Console, s: dict[str, Any], verdict: dict[str, Any],
                 truth = f"{tr['defect_angle_deg']:.1f}°"
             healthy = "-" if key == "direction_deg" else fmt(h[src][key])
             t.add_row(f"{label} ({tag})", healthy, fmt(d[src][key]), truth)
-    for name, x in (("healthy", h), ("defect", d)):
+    for x in (h, d):
         if x.get("truth"):
             a = x["truth"]["angle_sensors"]
             x["_vs"] = f"{a['correlation']:.4f} / {100 * a['rms_error_rel']:.1f} %"
     t.add_row("orbit vs truth (corr/err)", h.get("_vs", "-"), d.get("_vs", "-"), "-")
     console.print(t)
     ok = verdict["ordered_by_L"] and verdict["ordered_by_I"]
-    console.print(("[green]healthy and defect ordered correctly by L and I[/green]" if ok else
-                   "[red]healthy and defect NOT ordered by both L and I[/red]"))
+    console.print("[green]healthy and defect ordered correctly by L and I[/green]" if ok else
+                  "[red]healthy and defect NOT ordered by both L and I[/red]")
     console.print(f"report: {written[0]} ({len(written) - 1} figures beside it); "
                   f"total {time.perf_counter() - steps.t0:.1f} s", soft_wrap=True)

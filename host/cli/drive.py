@@ -37,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     def common(a: argparse.ArgumentParser) -> None:
         a.add_argument("--interface", help="python-can interface (default: rig file, else virtual)")
         a.add_argument("--channel", help="CAN channel (default: rig file, else orbitrig-drive)")
-        a.add_argument("--node-id", type=int, help="drive node id 1..127 (default: rig file, else 1)")
+        a.add_argument("--node-id", type=int,
+                       help="drive node id 1..127 (default: rig file, else 1)")
         a.add_argument("--bitrate", type=int, help="bit rate, b/s (default: rig file)")
         a.add_argument("--rig", type=Path, help="take the bus from this rig file's [drive]")
         a.add_argument("--heartbeat-timeout", type=float, metavar="S",
@@ -94,8 +95,12 @@ def _bus(args: argparse.Namespace) -> dict:
             raise DriveError(f"{args.rig}: no [drive] section; add one or give --interface "
                              "and --channel")
         rig_drive = rig.drive
-    pick = (lambda opt, key, default: opt if opt is not None else
-            getattr(rig_drive, key) if rig_drive is not None else default)
+
+    def pick(opt: object, key: str, default: object) -> object:
+        if opt is not None:
+            return opt
+        return getattr(rig_drive, key) if rig_drive is not None else default
+
     return {"interface": pick(args.interface, "can_interface", "virtual"),
             "channel": pick(args.channel, "can_channel", "orbitrig-drive"),
             "node_id": pick(args.node_id, "node_id", 1),
@@ -178,8 +183,9 @@ def run_stop(args: argparse.Namespace) -> int:
     with _Session(args) as d:
         if args.quick:
             d.quick_stop()
-            s = d.wait_settled(0.0, tolerance_rad_s=RAD_S_PER_RPM, settle_s=0.1,
-                               timeout_s=args.timeout, allow_error=True) if args.wait else d.status()
+            s = (d.wait_settled(0.0, tolerance_rad_s=RAD_S_PER_RPM, settle_s=0.1,
+                                timeout_s=args.timeout, allow_error=True)
+                 if args.wait else d.status())
         else:
             decel = args.decel * RAD_S_PER_RPM if args.decel is not None else None
             s = d.stop(decel, wait=args.wait, timeout_s=args.timeout) or d.status()

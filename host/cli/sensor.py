@@ -32,7 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     def common(a: argparse.ArgumentParser) -> None:
         a.add_argument("--port", required=True, metavar="URL",
                        help="bridge port: /dev/ttyUSB0, COM3, icmqsim://NAME[?options]")
-        a.add_argument("--baud", type=int, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})")
+        a.add_argument("--baud", type=int, default=DEFAULT_BAUD,
+                       help=f"baud rate (default {DEFAULT_BAUD})")
         a.add_argument("--timeout", type=float, default=0.25, metavar="S",
                        help="answer timeout per attempt, s (default 0.25)")
         a.add_argument("--retries", type=int, default=3, help="retries per request (default 3)")
@@ -58,10 +59,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--sensor", default="", help="rig sensor name to record in the file")
     d.set_defaults(func=run_dump)
 
-    g = actions.add_parser("program", help="program a configuration file (END sequence, verify, EEPROM)")
+    g = actions.add_parser("program",
+                           help="program a configuration file (END sequence, verify, EEPROM)")
     common(g)
     g.add_argument("file", type=Path, help="configuration file")
-    g.add_argument("--no-store", action="store_true", help="configure the chip but leave the EEPROM")
+    g.add_argument("--no-store", action="store_true",
+                   help="configure the chip but leave the EEPROM")
     g.set_defaults(func=run_program)
 
 
@@ -104,7 +107,8 @@ def run_read(args: argparse.Namespace) -> int:
     if diffs is not None:
         what = "EEPROM" if args.eeprom else "chip"
         if diffs:
-            print(f"  {len(diffs)} difference{'s' if len(diffs) > 1 else ''} {args.file} vs {what}:")
+            plural = "s" if len(diffs) > 1 else ""
+            print(f"  {len(diffs)} difference{plural} {args.file} vs {what}:")
             for x in diffs:
                 print(f"    {x}")
         else:
@@ -121,7 +125,8 @@ def _parse_settings(items: list[str]) -> dict[str, int]:
     for item in items:
         name, eq, value = item.partition("=")
         if not eq or not name:
-            raise SensorConfigError(f"setting '{item}': expected NAME=VALUE (e.g. INVA=1, 0x19=0x80)")
+            raise SensorConfigError(f"setting '{item}': expected NAME=VALUE "
+                                    "(e.g. INVA=1, 0x19=0x80)")
         try:
             out[name.strip()] = int(value.strip(), 0)
         except ValueError:

@@ -17,12 +17,11 @@ import time
 from pathlib import Path
 
 import h5py
-import numpy as np
 import pytest
 
 from orbitrig.fpga import words as W
 from orbitrig.host.recording import Recording
-from orbitrig.sim.emulator import generate_words
+from orbitrig.sim.emulation import generate_words
 from tests.orbitrig_command import ORBITRIG
 
 ROOT = Path(__file__).resolve().parents[2]
