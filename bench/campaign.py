@@ -39,10 +39,8 @@ TEMPLATE = ROOT / "examples" / "paper-study" / "bench.toml"
 
 def make_table(tmp: Path, duration_s: float) -> Path:
     """A calibration table from a healthy emulated run of the template (500 rpm)."""
-    from orbitrig.calibration.procedure import estimate_from_edges
-    from orbitrig.calibration.procedure import make_table as table_of
     from orbitrig.host.acquire import acquire
-    from orbitrig.host.pipeline import read_recording
+    from orbitrig.host.pipeline import calibrate
     from orbitrig.host.rio import open_session
     rec, cal = tmp / "healthy.h5", tmp / "calibration.json"
     scen = tmp / "healthy.toml"
@@ -50,10 +48,7 @@ def make_table(tmp: Path, duration_s: float) -> Path:
     scen.write_text(to_toml(doc))
     with open_session(f"sim:{scen}", pace="fast") as board:
         acquire(board, rec, duration_s=duration_s, quiet=True, handle_signals=False)
-    a = read_recording(rec)
-    est = estimate_from_edges(a.rig, a.edges, a.start_tick, a.clock_hz, method="joint",
-                              gaps=a.gaps)
-    table_of(est, a.rig, source_file=rec.name).save(cal)
+    calibrate(rec).table.save(cal)
     return cal
 
 
