@@ -45,7 +45,7 @@ from orbitrig.calibration.procedure import (angles_from_edges, compare_with_trut
                                    estimate_from_edges, make_table, signature_error)
 from orbitrig.calibration.sequence import count_edges  # noqa: E402
 from orbitrig.fpga import words as W  # noqa: E402
-from orbitrig.sim.emulator import Emulation, generate_words  # noqa: E402
+from orbitrig.sim.emulation import Emulation, generate_words  # noqa: E402
 from orbitrig.sim.scenario import Scenario  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

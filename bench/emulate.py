@@ -40,10 +40,11 @@ sys.path.insert(0, str(ROOT))
 from bench._common import parser, peak_rss_mb, report  # noqa: E402
 from orbitrig.fpga.model import AnalogInput, CaptureModel  # noqa: E402
 from orbitrig.fpga.registers import DMA_FIFO_NAME  # noqa: E402
-from orbitrig.sim import emulator as EM  # noqa: E402
+from orbitrig.sim import emulation as EM  # noqa: E402
 from orbitrig.sim import kinematic as KM  # noqa: E402
 from orbitrig.sim import probes as PR  # noqa: E402
 from orbitrig.sim import sensor as S  # noqa: E402
+from orbitrig.sim.emulated_session import EmulatedSession  # noqa: E402
 from orbitrig.sim.scenario import Scenario  # noqa: E402
 
 SCENARIO = ROOT / "examples" / "paper-bench.toml"
@@ -138,7 +139,7 @@ def _model_only(sc: Scenario, stim: list, seconds: float) -> float:
 
 def _hour(sc: Scenario, seconds: float) -> dict:
     """A long stream through the Session (fast pacing) with RSS samples."""
-    s = EM.EmulatedSession(sc, pace="fast", duration_s=seconds)
+    s = EmulatedSession(sc, pace="fast", duration_s=seconds)
     for k, v in sc.rig.core_registers().items():
         s.registers[k].write(v)
     fifo = s.fifos[DMA_FIFO_NAME]

@@ -18,8 +18,11 @@ import re
 from dataclasses import asdict, dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
+from orbitrig.fpga.board import (EmulatedBoard, FpgaSession, GroundTruth, SessionRegister,
+                                 WordFifo)
 from orbitrig.fpga.errors import OrbitrigError
 from orbitrig.fpga.registers import DMA_FIFO_NAME, FIRMWARE_ID, FIRMWARE_VERSION
 from orbitrig.fpga.rig import Rig
@@ -80,30 +83,34 @@ def backends() -> dict[str, Any]:
 
 
 class BoardSession:
-    """An open, checked session: the nifpga(-like) session plus what the host learned about it.
+    """An open, checked session: the board's session plus what the host learned about it.
 
     It has the Session surface the host uses (``registers``, ``fifos``, ``close``, context
-    manager; anything else is forwarded), and ``resource``, ``firmware``, ``rig`` (the
-    emulator's, if it has one), ``truth`` (emulator only) and ``emulated``.
+    manager), :meth:`read`/:meth:`write` of one register, and ``resource``, ``firmware``,
+    ``rig`` (the one checked against: given, or the emulated board's own), ``truth`` (an
+    emulated board's ground truth, else None) and ``emulated``. ``session`` is the board's
+    own session (``nifpga.Session`` or an :class:`~orbitrig.fpga.board.EmulatedBoard`).
     """
 
-    def __init__(self, session: Any, resource: str, firmware: FirmwareInfo,
+    def __init__(self, session: FpgaSession, resource: str, firmware: FirmwareInfo,
                  rig: Rig | None, emulated: bool) -> None:
         self.session = session
         self.resource = resource
         self.firmware = firmware
         self.rig = rig
         self.emulated = emulated
-        self.truth = getattr(session, "truth", None)
+        self.truth: GroundTruth | None = (session.truth if isinstance(session, EmulatedBoard)
+                                          else None)
         self._closed = False
 
     @property
-    def registers(self) -> Any:
-        """``registers[name].read()/.write(v)`` (names of ``orbitrig.fpga.registers.register_map``)."""
+    def registers(self) -> Mapping[str, SessionRegister]:
+        """``registers[name].read()/.write(v)`` (names of
+        ``orbitrig.fpga.registers.register_map``)."""
         return self.session.registers
 
     @property
-    def fifos(self) -> Any:
+    def fifos(self) -> Mapping[str, WordFifo]:
         """``fifos["Words"]``: the target-to-host DMA FIFO."""
         return self.session.fifos
 
@@ -127,9 +134,6 @@ class BoardSession:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.__dict__["session"], name)
-
 
 def open_session(resource: str, bitfile: str | Path | None = None, *, rig: Rig | None = None,
                  **options: Any) -> BoardSession:
@@ -143,14 +147,17 @@ def open_session(resource: str, bitfile: str | Path | None = None, *, rig: Rig |
     backend, target = parse_resource(resource)
     if bitfile is None and rig is not None and rig.capture.bitfile:
         bitfile = _relative_to_rig(rig, rig.capture.bitfile)
+    session: FpgaSession
     if backend == "rio":
         session, signature = _open_rio(target, bitfile, rig, options)
         emulated = False
     else:
         session = _open_backend(resource, backend, target, bitfile, options)
-        signature = str(getattr(session, "bitfile_signature", "") or "")
+        signature = session.bitfile_signature if isinstance(session, EmulatedBoard) else ""
         emulated = True
-    board_rig = rig if rig is not None else getattr(session, "rig", None)
+    board_rig = rig
+    if board_rig is None and isinstance(session, EmulatedBoard):
+        board_rig = session.rig
     try:
         firmware = check_firmware(session, resource, board_rig, signature)
     except BaseException:
@@ -276,7 +283,8 @@ def check_firmware(session: Any, resource: str, rig: Rig | None,
     if rig is not None:
         check_signature(signature, rig, f"{resource}")
     info = FirmwareInfo(fid, vtext, _read(session, "ClockHz", resource),
-                        _read(session, "NumDigital", resource), _read(session, "NumAnalog", resource),
+                        _read(session, "NumDigital", resource),
+                        _read(session, "NumAnalog", resource),
                         _read(session, "FifoDepth", resource), signature)
     try:
         session.fifos[DMA_FIFO_NAME]

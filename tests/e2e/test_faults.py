@@ -28,8 +28,8 @@ from orbitrig.host.cli import main
 from orbitrig.host.errors import AcquisitionError
 from orbitrig.host.recording import Recording
 from orbitrig.host.rio import open_session
-from orbitrig.sim.emulator import Emulation, generate_words
-from orbitrig.sim.emulator import open_session as open_emulator
+from orbitrig.sim.emulated_session import open_session as open_emulator
+from orbitrig.sim.emulation import Emulation, generate_words
 from orbitrig.sim.scenario import Scenario
 from tests.orbitrig_command import ORBITRIG
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from orbitrig.fpga import words as W
-from orbitrig.sim.emulator import Emulation, generate_words
-from orbitrig.sim.emulator import open_session
+from orbitrig.sim.emulated_session import open_session
+from orbitrig.sim.emulation import Emulation, generate_words
 from orbitrig.sim.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -1,92 +1,26 @@
-"""A small test-only board with the nifpga Session surface, fed by ``orbitrig.fpga.model.CaptureModel``.
+"""A small test-only board with the nifpga Session shape, fed by ``orbitrig.fpga.model.CaptureModel``.
 
-It drives the model with the edges of an ideal encoder ring at constant speed and sine analog
-inputs, serves the words through ``fifos["Words"].read`` with nifpga's semantics (``read(0, 0)``
-peeks, a read that cannot be satisfied in time raises ``nifpga.status.FifoTimeoutError``), and
-ends by itself (disarms and drains) after ``duration_s`` like an emulated scenario. Knobs inject
-the conditions the host must record: blocked output (overflow), corrupted words, silent
-channels, read stalls, a wrong firmware identity or signature.
+It is an ``orbitrig.fpga.memory_board.MemoryBoard`` (registers and the ``Words`` FIFO with
+nifpga's semantics: ``read(0, 0)`` peeks, a read that cannot be satisfied in time raises
+``nifpga.status.FifoTimeoutError``) that drives the model with the edges of an ideal encoder
+ring at constant speed and sine analog inputs, and ends by itself (disarms and drains) after
+``duration_s`` like an emulated scenario. Knobs inject the conditions the host must record:
+blocked output (overflow), corrupted words, silent channels, read stalls, a wrong firmware
+identity or signature.
 """
 
 from __future__ import annotations
 
 import math
-import threading
 import time
-from collections import namedtuple
 
 import numpy as np
-from nifpga.status import FifoTimeoutError
 
 from orbitrig.fpga import words as W
+from orbitrig.fpga.memory_board import MemoryBoard, MemoryWordFifo
 from orbitrig.fpga.model import CaptureModel, CoreConfig
 from orbitrig.fpga.registers import FIRMWARE_ID, firmware_version_word
 from orbitrig.fpga.rig import Rig
-
-ReadValues = namedtuple("ReadValues", ["data", "elements_remaining"])
-
-
-class _Register:
-    def __init__(self, board: FakeBoard, name: str) -> None:
-        self.board, self.name = board, name
-
-    def read(self) -> int:
-        return self.board._read_register(self.name)
-
-    def write(self, value: int) -> None:
-        self.board._write_register(self.name, int(value))
-
-
-class _Fifo:
-    def __init__(self, board: FakeBoard) -> None:
-        self.board = board
-        self.depth = 0
-        self.running = False
-        self.buf: list[np.ndarray] = []
-        self.n = 0
-        self.reads = 0
-
-    def configure(self, depth: int) -> int:
-        self.depth = int(depth)
-        return self.depth
-
-    def start(self) -> None:
-        self.running = True
-
-    def stop(self) -> None:
-        self.running = False
-
-    def _take(self, n: int) -> np.ndarray:
-        out, got = [], 0
-        while got < n:
-            a = self.buf[0]
-            k = min(n - got, a.size)
-            out.append(a[:k])
-            if k == a.size:
-                self.buf.pop(0)
-            else:
-                self.buf[0] = a[k:]
-            got += k
-        self.n -= n
-        return np.concatenate(out) if out else np.empty(0, np.uint64)
-
-    def read(self, n: int, timeout_ms: int = 0) -> ReadValues:
-        b = self.board
-        self.reads += 1
-        with b.lock:
-            b._pump(self, n)
-            if n and self.n < n and timeout_ms:
-                deadline = time.monotonic() + timeout_ms / 1000
-                while self.n < n and time.monotonic() < deadline:
-                    b.lock.release()
-                    time.sleep(0.002)
-                    b.lock.acquire()
-                    b._pump(self, n)
-            if self.n < n:
-                raise FifoTimeoutError("NiFpga_ReadFifoU64", ["fifo", "number of elements",
-                                                              "timeout ms"], (0, n, timeout_ms))
-            data = self._take(n)
-            return ReadValues(data if b.numpy_data else [int(x) for x in data], self.n)
 
 
 class FakeTruth:
@@ -111,8 +45,8 @@ class FakeTruth:
         return {"fault_order": 6.654, "seed": 7, "defect": {"ring": "inner", "width_m": 0.0028}}
 
 
-class FakeBoard:
-    """The nifpga Session surface over the reference model (see module docstring)."""
+class FakeBoard(MemoryBoard):
+    """The nifpga Session shape over the reference model (see module docstring)."""
 
     def __init__(self, rig: Rig, duration_s: float = 0.2, *, speed_rpm: float = 500.0,
                  pace: str = "fast", chunk_s: float = 0.005, numpy_data: bool = True,
@@ -127,7 +61,6 @@ class FakeBoard:
         self.rev_s = speed_rpm / 60.0
         self.pace = pace
         self.chunk = max(1, int(chunk_s * self.clock))
-        self.numpy_data = numpy_data
         self.cfg = CoreConfig(n_digital=rig.n_digital, n_analog=max(rig.n_analog, 1),
                               clock_hz=self.clock, fifo_depth=core_fifo_depth)
         self.blocked = np.asarray(blocked or [], np.int64).reshape(-1, 2)
@@ -137,41 +70,30 @@ class FakeBoard:
         self.bitfile_signature = signature
         self.truth = FakeTruth(self) if truth else None
         self.auto_end = auto_end
-        self.lock = threading.RLock()
         self.values = {n: r.reset for n, r in self.cfg.registers().items()}
         self.values["FirmwareId"] = firmware_id
         self.values["FirmwareVersion"] = firmware_version_word(version)
         self.writes: list[tuple[str, int]] = []
-        self.registers = {n: _Register(self, n) for n in self.values}
-        self.fifo = _Fifo(self)
-        self.fifos = {"Words": self.fifo}
+        # depth 0 until configured: no host-side limit
+        super().__init__(self.values, fifo_depth=0, list_data=not numpy_data)
+        self.fifo = self.words_fifo
         self.model: CaptureModel | None = None
         self.delivered = 0
-        self.closed = False
         self.t_arm = 0.0
         self.all_words: list[np.ndarray] = []
-
-    # -- session surface ---------------------------------------------------------------------
-    def close(self) -> None:
-        self.closed = True
-
-    def __enter__(self) -> FakeBoard:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def model_now(self) -> int:
         return self.model.now if self.model is not None else 0
 
-    def _read_register(self, name: str) -> int:
+    def read_register(self, name: str) -> int:
         with self.lock:
             if self.model is not None and name in ("Armed", "DroppedEvents", "OverflowSticky",
                                                    "FifoLevel", "Timestamp"):
                 return self.model.read(name)
             return self.values[name]
 
-    def _write_register(self, name: str, value: int) -> None:
+    def write_register(self, name: str, value: int) -> None:
+        value = int(value)
         with self.lock:
             self.writes.append((name, value))
             if name == "Arm":
@@ -186,6 +108,9 @@ class FakeBoard:
                     self._emit(self.model.drain(self._blocked()))
                 return
             self.values[name] = value
+
+    def produce(self, fifo: MemoryWordFifo, n: int, timeout_ms: int) -> None:
+        self._pump(n)
 
     # -- stimulus ----------------------------------------------------------------------------
     def _edges(self, ch_sensor, t0: int, t1: int) -> np.ndarray:
@@ -221,8 +146,7 @@ class FakeBoard:
                 words[i - idx[0]] = np.uint64(0xF0000000DEADBEEF)
         self.delivered += words.size
         self.all_words.append(words)
-        self.fifo.buf.append(words)
-        self.fifo.n += words.size
+        self.fifo.push(words)
 
     def _advance_to(self, until: int) -> None:
         m = self.model
@@ -234,7 +158,7 @@ class FakeBoard:
                        if self._sensor_index(ch) is not None else np.empty(0, np.int64)
                        for ch in range(self.cfg.n_digital)]
             analog = [self._analog(k) for k in range(self.cfg.n_analog)]
-            credit = max(self.fifo.depth - self.fifo.n, 0) if self.fifo.depth else None
+            credit = self.fifo.room if self.fifo.depth else None
             self._emit(m.advance(stop, digital, analog, self._blocked(), credit))
             if credit == 0:
                 break
@@ -253,7 +177,7 @@ class FakeBoard:
         el = time.monotonic() - self.t_arm
         return self.stall[0] <= el < self.stall[0] + self.stall[1]
 
-    def _pump(self, fifo: _Fifo, n: int) -> None:
+    def _pump(self, n: int) -> None:
         m = self.model
         if m is None or not m.armed or self._stalled():
             return
@@ -263,7 +187,7 @@ class FakeBoard:
             # fast: produce at least one chunk per read, more if the host asked for more
             target = m.now + self.chunk
             self._advance_to(target)
-            while m.armed and fifo.n < n:
+            while m.armed and self.fifo.buffered < n:
                 self._advance_to(m.now + self.chunk)
 
     def reference_words(self) -> np.ndarray:

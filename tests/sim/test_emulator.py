@@ -1,5 +1,5 @@
 """The emulated sbRIO: exact edge ticks, determinism, the nifpga Session surface, pacing,
-faults, truth (orbitrig.sim.emulator)."""
+faults, truth (orbitrig.sim.emulation, orbitrig.sim.emulated_session)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,8 @@ from nifpga import status
 from orbitrig.fpga import words as W
 from orbitrig.fpga.errors import RegisterError
 from orbitrig.fpga.registers import DMA_FIFO_NAME, FIRMWARE_ID
-from orbitrig.sim.emulator import Emulation, EmulatedSession, generate_words, open_session
+from orbitrig.sim.emulated_session import EmulatedSession, open_session
+from orbitrig.sim.emulation import Emulation, generate_words
 from orbitrig.sim.errors import EmulatorError, ScenarioError
 from orbitrig.sim.scenario import Scenario
 from tests.sim.test_scenario import EXAMPLES, quiet_scenario, scenario_text
@@ -181,7 +182,8 @@ def test_realtime_pacing_never_delivers_words_from_the_future() -> None:
     assert np.array_equal(np.concatenate(got), generate_words(sc, 0.2))
 
 
-def test_open_session_is_the_sim_resource_and_checks_its_options(tmp_path: Path, monkeypatch) -> None:
+def test_open_session_is_the_sim_resource_and_checks_its_options(tmp_path: Path,
+                                                                 monkeypatch) -> None:
     ep = {e.name: e for e in entry_points(group="orbitrig.resources")}["sim"]
     assert ep.load() is open_session
     monkeypatch.chdir(tmp_path)                                   # shipped examples still found
@@ -280,9 +282,9 @@ def test_beam_motion_plays_through_the_emulator() -> None:
 def test_a_motion_source_without_velocities_gets_central_differences() -> None:
     """A MotionSource that gives only θ0, X, Y (no ω, no velocities): the window derives the
     rates by central differences, the same whatever the source's chunk sizes."""
-    from orbitrig.sim.emulator import MotionWindow
     from orbitrig.sim.kinematic import KinematicMotion, KinematicParams
     from orbitrig.sim.motion import Motion
+    from orbitrig.sim.motion_window import MotionWindow
 
     class Bare:
         def __init__(self, chunk_s: float) -> None:

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from orbitrig.sim.emulator import Emulation
+from orbitrig.sim.emulation import Emulation
 from orbitrig.sim.encoder import Ring
 from orbitrig.sim.icmq_model import Interpolator, cancel_same_cycle, min_distance, pin_levels, pin_toggles
 from orbitrig.sim.sensor import (AngleSensor, SensorErrors, _hermite, material_angles, track,

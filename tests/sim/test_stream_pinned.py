@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orbitrig.sim.emulator import generate_words
+from orbitrig.sim.emulation import generate_words
 from orbitrig.sim.scenario import Scenario
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
