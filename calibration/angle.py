@@ -25,11 +25,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
+from orbitrig.calibration.defaults import KNOTS_PER_REV
 from orbitrig.calibration.errors import EdgeDataError, EstimationError, TableMismatchError
+from orbitrig.calibration.sensor_track import nominal_fit
 from orbitrig.calibration.sequence import EdgeCount, LocalPeriod, count_edges
-from orbitrig.calibration.signature import (KNOTS_PER_REV, SensorEdges, estimate, nominal_fit,
-                                   pole_orders, remove_low_orders)
+from orbitrig.calibration.spectral import pole_orders, remove_low_orders
+from orbitrig.common import ticks_to_seconds
 
 TWO_PI = 2.0 * math.pi
 #: least normalised correlation of the ring fingerprint for a table to be accepted
@@ -38,11 +41,13 @@ MIN_MATCH = 0.5
 MIN_RUN_FRACTION = 0.5
 
 
-def edge_times(tick: np.ndarray, start_tick: int, clock_hz: float) -> np.ndarray:
-    """Seconds since arm of capture ticks: (tick − start_tick) / clock_hz (float64)."""
+def edge_times(tick: np.ndarray, start_tick: int, clock_hz: float) -> NDArray[np.float64]:
+    """Seconds since arm of capture ticks (:func:`orbitrig.common.ticks_to_seconds`); a clock
+    that is not > 0 Hz is bad edge data (:class:`EdgeDataError`), as every other input fault
+    of the calibration."""
     if not clock_hz > 0:
         raise EdgeDataError(f"clock_hz must be > 0, got {clock_hz}")
-    return (np.asarray(tick, dtype=np.int64) - np.int64(start_tick)) / float(clock_hz)
+    return ticks_to_seconds(tick, start_tick, clock_hz)
 
 
 def nominal_angles(count: np.ndarray, edges_per_rev: int, direction: int = 1) -> np.ndarray:
@@ -54,7 +59,7 @@ def residual_pattern(t: np.ndarray, count: np.ndarray, edges_per_rev: int,
                      knots_per_rev: float = KNOTS_PER_REV) -> np.ndarray:
     """Per-edge residual of the nominal angle (count increasing) against a smooth fit in time
     with its once-per-revolution term: the periodic pattern of the sensor plus noise (rad;
-    :func:`orbitrig.calibration.signature.nominal_fit`)."""
+    :func:`orbitrig.calibration.sensor_track.nominal_fit`)."""
     return nominal_fit(t, count, edges_per_rev, knots_per_rev).resid
 
 

@@ -1,23 +1,39 @@
 """The calibration procedure on a recording's arrays: edges → signature estimate → table, and the
-figures that tell a calibration engineer whether it worked.
+summary that tells a calibration engineer whether it worked.
 
-Arrays in, arrays (and a :class:`orbitrig.calibration.table.CalibrationTable`) out; the recording file
-itself is read by ``host`` (``orbitrig calibrate``), which passes the decoded edges here.
+Arrays in, arrays (and a :class:`orbitrig.calibration.table.CalibrationTable`) out; the recording
+file itself is read by ``host`` (``orbitrig calibrate``), which passes the decoded edges here.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 
-from orbitrig.calibration.angle import SensorAngles, binned_pattern, edge_times, resynchronise, sensor_angles
+from orbitrig.calibration.angle import (
+    SensorAngles,
+    binned_pattern,
+    edge_times,
+    resynchronise,
+    sensor_angles,
+)
+from orbitrig.calibration.defaults import KNOTS_PER_REV
 from orbitrig.calibration.errors import EstimationError, TableMismatchError
-from orbitrig.calibration.sequence import CleanEdges, EdgeCount, LocalPeriod, clean_edges, count_edges
-from orbitrig.calibration.signature import (KNOTS_PER_REV, NominalFit, PeriodCheck,  # noqa: F401
-                                   SensorEdges, SignatureEstimate, check_options, estimate,
-                                   estimate_prefitted, fft_friendly_length, nominal_fit,
-                                   remove_low_orders, revolution_period)
+from orbitrig.calibration.period_check import PeriodCheck, fft_friendly_length, revolution_period
+from orbitrig.calibration.sensor_track import NominalFit, SensorEdges, nominal_fit
+from orbitrig.calibration.sequence import (
+    CleanEdges,
+    EdgeCount,
+    LocalPeriod,
+    clean_edges,
+    count_edges,
+)
+from orbitrig.calibration.signature import SignatureEstimate, check_options, estimate_prefitted
+from orbitrig.calibration.spectral import remove_low_orders
 from orbitrig.calibration.table import CalibrationTable, SensorTable, check_rig
+from orbitrig.fpga.rig import Rig
 from orbitrig.fpga.words import Edges
 
 ORIGIN_TEXT = ("table edge 0 of each sensor is the edge at which it sits over the maximum of "
@@ -102,7 +118,7 @@ def _period_message(name: str, pc: PeriodCheck) -> str:
     return f"{head}; {fix}"
 
 
-def estimate_from_edges(rig: object, edges: Mapping[str, Edges], start_tick: int,
+def estimate_from_edges(rig: Rig, edges: Mapping[str, Edges], start_tick: int,
                         clock_hz: float, method: str = "joint",
                         gaps: Mapping[str, np.ndarray] | None = None,
                         direction: int | None = None, knots_per_rev: float = KNOTS_PER_REV,
@@ -132,11 +148,11 @@ def estimate_from_edges(rig: object, edges: Mapping[str, Edges], start_tick: int
                         "dropouts": cl.after_dropout}
     est = estimate_prefitted(inputs, prefits, method=method, pole_pairs=rig.encoder.pole_pairs,
                              direction=direction, knots_per_rev=knots_per_rev, window=window)
-    est.figures["edges"] = resync
+    est.stats["edges"] = resync
     return est
 
 
-def make_table(est: SignatureEstimate, rig: object, source_file: str = "",
+def make_table(est: SignatureEstimate, rig: Rig, source_file: str = "",
                source_sha256: str = "", orbitrig_version: str = "") -> CalibrationTable:
     """The calibration table of an estimate, for the rig it was made on."""
     sensors = {}
@@ -147,13 +163,13 @@ def make_table(est: SignatureEstimate, rig: object, source_file: str = "",
             corrections=s.corrections - float(np.mean(s.corrections)),
             uncertainty=s.uncertainty, level0=s.level0, measured_angle_deg=s.measured_angle_deg,
             residual_rms_rad=s.residual_rms_rad)
-    figures = {k: v for k, v in est.figures.items() if k != "edges"}
+    stats = {k: v for k, v in est.stats.items() if k != "edges"}
     return CalibrationTable(
         encoder_serial=rig.encoder.serial, pole_pairs=rig.encoder.pole_pairs, method=est.method,
         sensors=sensors, direction=next(iter(est.sensors.values())).direction,
         origin=ORIGIN_TEXT, speed_rpm=est.speed_rpm, source_file=source_file,
         source_sha256=source_sha256, duration_s=est.duration_s, revolutions=est.revolutions,
-        orbitrig_version=orbitrig_version, figures=figures)
+        orbitrig_version=orbitrig_version, stats=stats)
 
 
 def count_order(corrections: np.ndarray, origin_count: int, direction: int) -> np.ndarray:
@@ -164,7 +180,7 @@ def count_order(corrections: np.ndarray, origin_count: int, direction: int) -> n
     return c[np.mod(direction * (np.arange(N) - origin_count), N)]
 
 
-def signature_error(estimate_count: np.ndarray, truth_count: np.ndarray) -> dict:
+def signature_error(estimate_count: np.ndarray, truth_count: np.ndarray) -> dict[str, Any]:
     """Error of an estimated signature against the truth, both in count order (rad per edge).
 
     Both lose their mean and once-per-revolution component (unobservable); ``rms_rad`` is the
@@ -185,7 +201,7 @@ def signature_error(estimate_count: np.ndarray, truth_count: np.ndarray) -> dict
 
 
 def compare_with_truth(est: SignatureEstimate,
-                       truth: Mapping[str, np.ndarray]) -> dict[str, dict]:
+                       truth: Mapping[str, np.ndarray]) -> dict[str, dict[str, Any]]:
     """Per sensor, :func:`signature_error` of the estimate against ``truth`` (sensor → rad per
     edge, count order: entry i for the edges n ≡ i mod N, n = 0 the first edge after arm)."""
     out = {}
@@ -197,8 +213,10 @@ def compare_with_truth(est: SignatureEstimate,
     return out
 
 
-def residual_figures(est: SignatureEstimate) -> dict:
-    """The figures an engineer reads after a calibration (see docs/calibration.md)."""
+def estimate_summary(est: SignatureEstimate) -> dict[str, Any]:
+    """What an engineer reads after a calibration (see docs/calibration.md): per sensor the
+    signature's size (rad), its uncertainty and the residuals before and after it; the run's
+    speed range (rpm), duration (s), revolutions and iterations; the joint model's checks."""
     sens = {}
     for name, s in est.sensors.items():
         sens[name] = {
@@ -213,12 +231,12 @@ def residual_figures(est: SignatureEstimate) -> dict:
     return {"method": est.method, "speed_rpm": list(est.speed_rpm),
             "duration_s": est.duration_s, "revolutions": est.revolutions,
             "iterations": est.iterations, "sensors": sens,
-            "joint": {k: est.figures[k] for k in ("ring_model_misfit", "joint_variance_ratio",
-                                                  "sensor_specific_rms_rad", "ring_order1_rad")
-                      if k in est.figures}}
+            "joint": {k: est.stats[k] for k in ("ring_model_misfit", "joint_variance_ratio",
+                                                "sensor_specific_rms_rad", "ring_order1_rad")
+                      if k in est.stats}}
 
 
-def angles_from_edges(rig: object, edges: Mapping[str, Edges], start_tick: int,
+def angles_from_edges(rig: Rig, edges: Mapping[str, Edges], start_tick: int,
                       clock_hz: float, table: CalibrationTable | None = None,
                       gaps: Mapping[str, np.ndarray] | None = None,
                       allow_mismatch: bool = False, direction: int | None = None
@@ -227,10 +245,11 @@ def angles_from_edges(rig: object, edges: Mapping[str, Edges], start_tick: int,
 
     What ``orbitrig orbit``/``diagnose`` call with ``--calibration``: ``rig`` the recording's
     :class:`orbitrig.fpga.rig.Rig`, ``edges`` name → :class:`Edges`, the recording's time base and
-    gap ranges. With a table, it is first checked against the rig (:func:`orbitrig.calibration.table.
-    check_rig`; ``allow_mismatch`` passes a serial mismatch and a weak fingerprint), then each
-    sensor is aligned on it (:func:`orbitrig.calibration.angle.sensor_angles`); the direction found on
-    the data must agree between sensors."""
+    gap ranges. With a table, it is first checked against the rig
+    (:func:`orbitrig.calibration.table.check_rig`; ``allow_mismatch`` passes a serial mismatch and
+    a weak fingerprint), then each sensor is aligned on it
+    (:func:`orbitrig.calibration.angle.sensor_angles`); the direction found on the data must agree
+    between sensors."""
     if table is not None:
         check_rig(table, rig, list(edges), allow_serial_mismatch=allow_mismatch)
     out = {}

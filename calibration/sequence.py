@@ -10,7 +10,8 @@ clues give the number of missing edges before an edge:
   the gap), exact for short gaps;
 * the level after each edge, which must alternate when both edges are captured (parity).
 
-The count here is the best combination of these; :func:`orbitrig.calibration.angle.resynchronise` then
+The count here is the best combination of these;
+:func:`orbitrig.calibration.angle.resynchronise` then
 fixes each contiguous run's position within the revolution on the signature pattern, so an
 error here can never shift every later edge silently.
 """
@@ -113,11 +114,12 @@ def time_order(tick: np.ndarray) -> np.ndarray:
     keep = np.ones(t.size, dtype=bool)
     if t.size < 2 or bool(np.all(t[1:] > t[:-1])):
         return keep
-    return _longest_increasing(t)
+    mask: np.ndarray = _longest_increasing(t)
+    return mask
 
 
 @numba.njit(cache=True, nogil=True)
-def _longest_increasing(t):
+def _longest_increasing(t: np.ndarray) -> np.ndarray:
     """Mask of one longest strictly increasing subsequence of t (patience sorting, n log n)."""
     n = t.size
     tail_val = np.empty(n, np.int64)
@@ -196,7 +198,8 @@ def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
 
                 def off_grid(e: np.ndarray) -> np.ndarray:
                     u = (tk[e] - tk[moved - 1]) / p_moved
-                    return np.abs(u - np.round(u))
+                    off: np.ndarray = np.abs(u - np.round(u))
+                    return off
                 worse = np.where(off_grid(moved) >= off_grid(moved + 1), moved, moved + 1)
                 keep[idx[worse]] = False
                 n_order += int(worse.size)
@@ -313,7 +316,8 @@ def _regular_intervals(dt: np.ndarray, period: LocalPeriod | None) -> np.ndarray
 
 def _step(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Sequence-number steps from a to b, modulo 2¹⁵ (a power of two: the low bits)."""
-    return (b - a) & (SEQ_MOD - 1)
+    step: np.ndarray = (b - a) & (SEQ_MOD - 1)
+    return step
 
 
 def local_period(dt: np.ndarray, window: int = 63) -> np.ndarray:
@@ -326,7 +330,8 @@ def local_period(dt: np.ndarray, window: int = 63) -> np.ndarray:
         return dt.astype(np.float64)
     pair = 0.5 * (dt[1:] + dt[:-1]).astype(np.float64)
     pair = np.append(pair, pair[-1])
-    return median_filter(pair, size=min(window, pair.size), mode="mirror")
+    med: np.ndarray = median_filter(pair, size=min(window, pair.size), mode="mirror")
+    return med
 
 
 class LocalPeriod:
@@ -360,14 +365,15 @@ class LocalPeriod:
         gives there."""
         i = np.asarray(i, dtype=np.int64)
         if self.full is not None:
-            return self.full[i]
+            exact: np.ndarray = self.full[i]
+            return exact
         h = self.window // 2
         rows = _mirrored(i[:, None] + np.arange(-h, h + 1)[None, :], self.size)
         return np.partition(self.pair[rows], h, axis=1)[:, h] if i.size else np.zeros(0)
 
     def exceeds(self, x: np.ndarray, factor: float) -> np.ndarray:
         """x > factor × period, elementwise over all intervals (x of their length)."""
-        out = x > factor * self.hi                  # above the largest value: above the median
+        out: np.ndarray = x > factor * self.hi      # above the largest value: above the median
         unsure = np.flatnonzero(~out & (x > factor * self.lo))
         if unsure.size:
             out[unsure] = x[unsure] > factor * self.at(unsure)
@@ -375,7 +381,7 @@ class LocalPeriod:
 
     def below(self, x: np.ndarray, factor: float) -> np.ndarray:
         """x < factor × period, elementwise over all intervals (x of their length)."""
-        out = x < factor * self.lo
+        out: np.ndarray = x < factor * self.lo
         unsure = np.flatnonzero(~out & (x < factor * self.hi))
         if unsure.size:
             out[unsure] = x[unsure] < factor * self.at(unsure)
@@ -386,7 +392,8 @@ def _mirrored(j: np.ndarray, n: int) -> np.ndarray:
     """Indices j of a sequence of n (≥ 2) mirrored into 0 … n−1 as scipy's "mirror" mode
     does (d c b | a b c d | c b a), for |overshoot| < n."""
     j = np.abs(j)
-    return np.where(j > n - 1, 2 * (n - 1) - j, j)
+    mirrored: np.ndarray = np.where(j > n - 1, 2 * (n - 1) - j, j)
+    return mirrored
 
 
 def _window_bounds(x: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
@@ -464,10 +471,10 @@ def count_edges(tick: np.ndarray, level: np.ndarray | None = None,
     exact = np.ones(n - 1, dtype=bool)
     bounds = np.concatenate(([0], jumps + 1, [n]))
     for j_pos, j in enumerate(jumps):
-        before_lo = max(int(bounds[j_pos]), j + 1 - RATE_EDGES)
-        after_hi = min(int(bounds[j_pos + 2]), j + 1 + RATE_EDGES)
-        r1 = _rate(tick, before_lo, j + 1)
-        r2 = _rate(tick, j + 1, after_hi)
+        before_lo = max(int(bounds[j_pos]), int(j) + 1 - RATE_EDGES)
+        after_hi = min(int(bounds[j_pos + 2]), int(j) + 1 + RATE_EDGES)
+        r1 = _rate(tick, before_lo, int(j) + 1)
+        r2 = _rate(tick, int(j) + 1, after_hi)
         rates = [r for r in (r1, r2) if np.isfinite(r) and r > 0]
         rate = float(np.mean(rates)) if rates else 1.0 / float(period.at(np.array([j]))[0])
         expected = dt[j] * rate - 1.0            # missing edges the timing suggests

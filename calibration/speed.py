@@ -9,9 +9,9 @@ they are solved with a banded Cholesky factorisation: O(n) in the number of edge
 Why a spline in time with a few knots per revolution: the signature is periodic in angle at
 orders ≥ 1 (cycles per revolution) while inertia keeps speed fluctuations well below one order;
 a cubic with knot spacing h follows a fluctuation of frequency f to a relative error of about
-(2π f h)⁴/384, and cannot follow the signature's orders above ~1/(2h) at all. The joint
-estimation in :mod:`orbitrig.calibration.signature` fits the spline and the periodic signature together,
-so what the spline partly absorbs at low orders is given back to the signature.
+(2π f h)⁴/384, and cannot follow the signature's orders above ~1/(2h) at all. The estimation in
+:mod:`orbitrig.calibration.signature` fits the spline and the periodic signature together, so
+what the spline partly absorbs at low orders is given back to the signature.
 
 Optional extra regressors (``extra``: columns evaluated at the samples, e.g. cos α and sin α of
 the nominal angle) are fitted together with the spline, exactly (block elimination of the
@@ -69,7 +69,7 @@ class SmoothFit:
 # found once (:func:`_locate`); the per-fit passes then run interval by interval with that
 # interval's sums in scalars, so consecutive samples do not wait on each other's stores.
 @numba.njit(cache=True, nogil=True)
-def _interval(t, t0, inv_h, n_int):
+def _interval(t: float, t0: float, inv_h: float, n_int: int) -> tuple[int, float]:
     """Knot interval of time t (clipped to the fitted span) and the position s in it (0..1)."""
     u = (t - t0) * inv_h
     j = np.floor(u)
@@ -81,7 +81,8 @@ def _interval(t, t0, inv_h, n_int):
 
 
 @numba.njit(cache=True, nogil=True)
-def _evaluate(t, t0, h, coef, slope, intercept, derivative):
+def _evaluate(t: np.ndarray, t0: float, h: float, coef: np.ndarray, slope: float,
+              intercept: float, derivative: bool) -> np.ndarray:
     """Spline plus trend (or their derivative) at every time of t (any order): the 4 non-zero
     uniform cubic B-splines of each sample's interval."""
     n_int = coef.size - 3
@@ -104,7 +105,7 @@ def _evaluate(t, t0, h, coef, slope, intercept, derivative):
 
 
 @numba.njit(cache=True, nogil=True)
-def _locate(t, t0, h, n_int):
+def _locate(t: np.ndarray, t0: float, h: float, n_int: int) -> tuple[np.ndarray, np.ndarray]:
     """Position of each sample in its knot interval (s, 0..1) and the first sample of every
     interval (starts, n_int + 1 entries); t in time order."""
     inv_h = 1.0 / h
@@ -124,7 +125,7 @@ def _locate(t, t0, h, n_int):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _b6(x):
+def _b6(x: float) -> tuple[float, float, float, float]:
     """6 × the four uniform cubic B-spline values at the fraction x of an interval."""
     x2 = x * x
     x3 = x2 * x
@@ -133,7 +134,8 @@ def _b6(x):
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
-def _bt_sums(s, starts, v, out, col):
+def _bt_sums(s: np.ndarray, starts: np.ndarray, v: np.ndarray, out: np.ndarray, col: int
+             ) -> None:
     """out[:, col] += Bᵀv: the basis-weighted sums of v over each knot interval."""
     for j in range(starts.size - 1):
         a0 = a1 = a2 = a3 = 0.0
@@ -150,7 +152,8 @@ def _bt_sums(s, starts, v, out, col):
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
-def _gram(s, starts, w, X):
+def _gram(s: np.ndarray, starts: np.ndarray, w: np.ndarray, X: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The banded BᵀWB (upper form for solveh_banded: ab[3 − d, j + d] = A[j, j + d]),
     BᵀWX (n_coef, q) and XᵀWX (q, q)."""
     n_int = starts.size - 1
@@ -206,7 +209,8 @@ def _gram(s, starts, w, X):
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
-def _fit_sums(t, s, starts, y, w, X):
+def _fit_sums(t: np.ndarray, s: np.ndarray, starts: np.ndarray, y: np.ndarray, w: np.ndarray,
+              X: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
     """The weighted straight line through (t − t[0], y) (slope, intercept: centred sums keep
     the precision of a long recording), then BᵀW r and XᵀW r of what it leaves, r."""
     t0 = t[0]
@@ -244,7 +248,8 @@ def _fit_sums(t, s, starts, y, w, X):
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_REASSOC)
-def _residual(t, s, starts, coef, slope, intercept, base):
+def _residual(t: np.ndarray, s: np.ndarray, starts: np.ndarray, coef: np.ndarray, slope: float,
+              intercept: float, base: np.ndarray) -> np.ndarray:
     """(spline + trend)(t) − base at the located samples."""
     t0 = t[0]
     out = np.empty(t.size)

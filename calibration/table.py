@@ -24,19 +24,19 @@ for another encoder (serial, pole pairs, edges per revolution, sensor names).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
 import re
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
 from orbitrig.calibration.errors import TableError, TableMismatchError
+from orbitrig.fpga.rig import Rig
 
 FORMAT = "orbitrig-calibration"
 VERSION = 1
@@ -78,7 +78,9 @@ class CalibrationTable:
     revolutions: int = 0
     created: str = ""
     orbitrig_version: str = ""
-    figures: dict = field(default_factory=dict)
+    #: the estimate's statistics (:attr:`orbitrig.calibration.signature.SignatureEstimate.stats`
+    #: without the edge bookkeeping); the file keeps them under ``"figures"``
+    stats: dict[str, Any] = field(default_factory=dict)
     path: str = ""
 
     def sensor(self, name: str) -> SensorTable:
@@ -91,7 +93,7 @@ class CalibrationTable:
                 f"{', '.join(self.sensors)}); calibrate with a recording of this sensor") from None
 
     # -- writing -----------------------------------------------------------------------------
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """The JSON document (plain Python types)."""
         sensors = {}
         for name, s in self.sensors.items():
@@ -115,7 +117,7 @@ class CalibrationTable:
             "source": {"file": self.source_file, "sha256": self.source_sha256,
                        "duration_s": float(self.duration_s), "revolutions": int(self.revolutions)},
             "sensors": sensors,
-            "figures": _plain(self.figures),
+            "figures": _plain(self.stats),
         }
 
     def save(self, path: str | Path) -> Path:
@@ -133,19 +135,7 @@ class CalibrationTable:
 
 def utc_now() -> str:
     """Current UTC time, ISO 8601 with a Z."""
-    return datetime.now(timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
-
-
-def file_sha256(path: str | Path, chunk: int = 1 << 20) -> str:
-    """SHA-256 (hex) of a file's bytes, read in chunks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while True:
-            b = f.read(chunk)
-            if not b:
-                break
-            h.update(b)
-    return h.hexdigest()
+    return datetime.now(UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
 
 def _plain(obj: Any) -> Any:
@@ -199,8 +189,17 @@ class _Doc:
         v = self.get(key, (dict,))
         return _Doc(self.path, v, f"{self.where}.{key}" if self.where else key)
 
+    @overload
+    def number(self, key: str, required: Literal[True] = True, default: float | None = None,
+               minimum: float | None = None) -> float: ...
+
+    @overload
+    def number(self, key: str, required: bool, default: float | None = None,
+               minimum: float | None = None) -> float | None: ...
+
     def number(self, key: str, required: bool = True, default: float | None = None,
                minimum: float | None = None) -> float | None:
+        """A finite number (≥ ``minimum`` when given); None only where not ``required``."""
         v = self.get(key, (int, float), required, default)
         if v is None:
             return None
@@ -295,7 +294,7 @@ def parse(text: str, path: str = "<table>") -> CalibrationTable:
             edges_per_rev=n, corrections=corr, uncertainty=unc, level0=level0,
             measured_angle_deg=s.number("measured_angle_deg", required=False),
             residual_rms_rad=s.number("residual_rms_rad", required=False))
-    figures = d.get("figures", (dict,), required=False, default={}) or {}
+    stats = d.get("figures", (dict,), required=False, default={}) or {}
     return CalibrationTable(
         encoder_serial=serial, pole_pairs=pole_pairs, method=method, sensors=sensors,
         direction=direction, origin=d.get("origin", (str,), required=False, default="") or "",
@@ -304,13 +303,14 @@ def parse(text: str, path: str = "<table>") -> CalibrationTable:
         revolutions=int(src.number("revolutions", required=False, default=0) or 0),
         created=created,
         orbitrig_version=d.get("orbitrig_version", (str,), required=False, default="") or "",
-        figures=figures, path=path)
+        stats=stats, path=path)
 
 
-def load(path: str | Path, rig: Any = None, sensors: list[str] | None = None,
+def load(path: str | Path, rig: Rig | None = None, sensors: list[str] | None = None,
          allow_serial_mismatch: bool = False) -> CalibrationTable:
-    """Read and validate a calibration file; with ``rig`` (an :class:`orbitrig.fpga.rig.Rig`), also check
-    it belongs to that rig's encoder (:func:`check_rig`, for ``sensors`` or all the rig's)."""
+    """Read and validate a calibration file; with ``rig`` (an :class:`orbitrig.fpga.rig.Rig`),
+    also check it belongs to that rig's encoder (:func:`check_rig`, for ``sensors`` or all the
+    rig's)."""
     p = Path(path)
     try:
         raw = p.read_bytes()
@@ -330,7 +330,7 @@ def load(path: str | Path, rig: Any = None, sensors: list[str] | None = None,
     return table
 
 
-def check_rig(table: CalibrationTable, rig: Any, sensors: list[str] | None = None,
+def check_rig(table: CalibrationTable, rig: Rig, sensors: list[str] | None = None,
               allow_serial_mismatch: bool = False) -> None:
     """Refuse a table that does not belong to ``rig`` (an :class:`orbitrig.fpga.rig.Rig`).
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orbitrig.fpga.words import Edges
 from orbitrig.fpga.rig import Rig
+from orbitrig.fpga.words import Edges
 from tests.calibration.synth import SynthConfig, generate
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"

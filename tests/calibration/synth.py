@@ -133,7 +133,8 @@ class _Motion:
         """Complex X + iY (m)."""
         c = self.cfg
         th = self.theta(t)
-        z = c.runout_m * np.exp(1j * (th + self.ph[0])) + c.ellipse_m * np.exp(-1j * (th + self.ph[1]))
+        z = (c.runout_m * np.exp(1j * (th + self.ph[0]))
+             + c.ellipse_m * np.exp(-1j * (th + self.ph[1])))
         if c.whirl_m:
             z = z + c.whirl_m * np.exp(1j * (c.whirl_order * th + self.ph[2]))
         if c.defect_m:
@@ -157,18 +158,20 @@ def generate(cfg: SynthConfig) -> list[SynthSensor]:
     motion = _Motion(cfg, rng)
     out = []
     period = TWO_PI / N
-    for k, deg in enumerate(cfg.sensor_deg):
+    for deg in cfg.sensor_deg:
         th_k = math.radians(deg)
         # sensor's own error: harmonics of the sine period (2 sine periods per pole pair: AMR)
         s_orders = np.array([2 * cfg.pole_pairs, 4 * cfg.pole_pairs, 6 * cfg.pole_pairs])
         s_amp = cfg.interp_rms_rad * np.array([1.0, 0.4, 0.3]) * ring_rng.uniform(0.5, 1.5, 3)
         s_ph = ring_rng.uniform(0, TWO_PI, 3)
         # the ring seen by this sensor: ring point sign·a  ->  phases shift by n·sign·θ_k
-        def err(a: np.ndarray) -> np.ndarray:
+        def err(a: np.ndarray, s_amp: np.ndarray = s_amp, s_ph: np.ndarray = s_ph,
+                s_orders: np.ndarray = s_orders) -> np.ndarray:
             return (_series(cfg.ring_sign * a, ring_amp, ring_ph, ring_orders)
                     + _series(a, s_amp, s_ph, s_orders))
 
-        def derr(a: np.ndarray) -> np.ndarray:
+        def derr(a: np.ndarray, s_amp: np.ndarray = s_amp, s_ph: np.ndarray = s_ph,
+                 s_orders: np.ndarray = s_orders) -> np.ndarray:
             return (cfg.ring_sign * _dseries(cfg.ring_sign * a, ring_amp, ring_ph, ring_orders)
                     + _dseries(a, s_amp, s_ph, s_orders))
 

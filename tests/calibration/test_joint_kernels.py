@@ -7,12 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orbitrig.calibration.orders import revolution_scatter, ring_estimators
-from orbitrig.fpga.words import Edges
+from orbitrig.calibration.joint_estimate import COV_BAND, band_pool, ring_shift
+from orbitrig.calibration.joint_kernels import revolution_scatter, ring_estimators
+from orbitrig.calibration.period_check import fft_friendly_length
 from orbitrig.calibration.procedure import estimate_from_edges, prepare_sensor
-from orbitrig.calibration.signature import (COV_BAND, _band_pool, estimate, estimate_prefitted,
-                                   fft_friendly_length, from_uniform, nominal_fit, ring_shift,
-                                   to_uniform)
+from orbitrig.calibration.sensor_track import nominal_fit
+from orbitrig.calibration.signature import estimate, estimate_prefitted
+from orbitrig.calibration.uniform_angle import from_uniform, to_uniform
+from orbitrig.fpga.words import Edges
 from tests.calibration.synth import SynthConfig, generate
 
 
@@ -42,7 +44,7 @@ def _reference_estimators(cov, phi, z, idx, ring):
         shp = np.real(np.einsum("nkl,nkl->n", A, np.conj(A)))
         full = np.zeros(ring.size)
         full[idx] = np.maximum(got - noise, 0.0) / np.maximum(shp, 1e-12)
-        tau2 = _band_pool(full, ring, COV_BAND)[idx]
+        tau2 = band_pool(full, ring, COV_BAND)[idx]
     Vi = np.linalg.inv(cov + tau2[:, None, None] * eye)
     Vp = np.einsum("nkl,nl->nk", Vi, phi)
     g = Vp / np.einsum("nk,nk->n", np.conj(phi), Vp)[:, None]

@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from orbitrig.calibration.errors import EdgeDataError
-from orbitrig.calibration.sequence import (GLITCH_FRACTION, JUMP_FACTOR, LocalPeriod, clean_edges,
-                                  count_edges, local_period)
+from orbitrig.calibration.sequence import (
+    GLITCH_FRACTION,
+    JUMP_FACTOR,
+    LocalPeriod,
+    clean_edges,
+    count_edges,
+    local_period,
+)
 
 
 def _stream(n=5000, seed=3):

@@ -1,7 +1,7 @@
 """Signature estimation on synthetic recordings with known truth (tests/calibration/synth.py).
 
 The bounds hold with a wide margin on 4 s recordings (33 revolutions); bench/calibrate.py
-measures the figures on the emulator at 10 s."""
+measures the estimates on the emulator at 10 s."""
 
 from __future__ import annotations
 
@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from orbitrig.calibration.errors import EstimationError
+from orbitrig.calibration.period_check import revolution_period
 from orbitrig.calibration.procedure import compare_with_truth, estimate_from_edges
-from orbitrig.calibration.signature import SensorEdges, estimate, revolution_period
+from orbitrig.calibration.sensor_track import SensorEdges
+from orbitrig.calibration.signature import estimate
 from tests.calibration.conftest import edges_of, rig_for, truth_of
 from tests.calibration.synth import SynthConfig, generate
 
@@ -32,7 +34,7 @@ def test_healthy_recording_gives_the_true_signature(rig, healthy_4s, method):
         assert e["rms_rad"] < BOUND_RAD, (name, e)
         assert e["best_shift"] == 0           # the edge bookkeeping lines up with the truth
         assert e["truth_rms_rad"] > 300e-6     # the signature is three orders above the error
-    assert est.figures["converged"]
+    assert est.stats["converged"]
 
 
 def test_joint_beats_single_and_rejects_the_defect_orbit(rig, defect_4s):
@@ -44,7 +46,7 @@ def test_joint_beats_single_and_rejects_the_defect_orbit(rig, defect_4s):
     assert max(e["rms_rad"] for e in joint.values()) < BOUND_RAD
     assert rms_single > 2.5 * rms_joint        # measured ≈ 7×
     # the defect's orbit is one direction across the sensors: the GLS weights suppress it
-    assert est.figures["joint_variance_ratio"] < 0.1
+    assert est.stats["joint_variance_ratio"] < 0.1
 
 
 def test_joint_beats_single_when_healthy(rig, healthy_4s):
@@ -90,8 +92,8 @@ def test_a_gap_in_the_recording(rig):
     cfg = SynthConfig(duration_s=4.0, gap_s=(1.5, 1.9))
     sensors = generate(cfg)
     est, err = _errors(rig, cfg, sensors, "joint")
-    assert est.figures["edges"]["s0"]["runs"] == 2
-    assert est.figures["edges"]["s0"]["missing_edges"] > 2500
+    assert est.stats["edges"]["s0"]["runs"] == 2
+    assert est.stats["edges"]["s0"]["missing_edges"] > 2500
     assert max(e["rms_rad"] for e in err.values()) < BOUND_RAD
     assert all(e["best_shift"] == 0 for e in err.values())
 

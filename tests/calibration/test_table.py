@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from orbitrig.calibration.errors import TableError, TableMismatchError
-from orbitrig.calibration.table import CalibrationTable, SensorTable, check_rig, file_sha256, load
+from orbitrig.calibration.table import CalibrationTable, SensorTable, check_rig, load
+from orbitrig.common import file_sha256
 from tests.calibration.conftest import rig_for
 
 
@@ -24,7 +25,7 @@ def _table(rig) -> CalibrationTable:
     return CalibrationTable(encoder_serial=rig.encoder.serial, pole_pairs=rig.encoder.pole_pairs,
                             method="joint", sensors=sensors, speed_rpm=(495.0, 505.0),
                             source_file="rec.h5", source_sha256="ab" * 32, duration_s=10.0,
-                            revolutions=81, figures={"ring_model_misfit": 1e-3})
+                            revolutions=81, stats={"ring_model_misfit": 1e-3})
 
 
 def test_round_trip_is_exact(tmp_path, rig):
@@ -58,8 +59,10 @@ def _edited(tmp_path, rig, edit):
     (lambda d: d.pop("method"), r"key 'method' is missing"),
     (lambda d: d.update(format="something"), r"key 'format' is 'something'"),
     (lambda d: d.update(version=2), r"key 'version' is 2: written by a newer orbitrig"),
-    (lambda d: d["encoder"].update(pole_pairs="48"), r"key 'encoder.pole_pairs' must be an integer"),
-    (lambda d: d["sensors"]["s0"]["corrections_rad"].pop(), r"'sensors.s0.corrections_rad' has 767"),
+    (lambda d: d["encoder"].update(pole_pairs="48"),
+     r"key 'encoder.pole_pairs' must be an integer"),
+    (lambda d: d["sensors"]["s0"]["corrections_rad"].pop(),
+     r"'sensors.s0.corrections_rad' has 767"),
     (lambda d: d["sensors"]["s120"]["uncertainty_rad"].__setitem__(3, -1.0), r"values >= 0"),
     (lambda d: d["sensors"]["s0"]["corrections_rad"].__setitem__(0, 1.0), r"must average to zero"),
     (lambda d: d["speed_rpm"].update(min=600.0), r"'speed_rpm.min' \(600.0\) is above max"),
@@ -76,7 +79,8 @@ def test_a_malformed_table_names_file_and_key(tmp_path, rig, edit, match):
 
 def test_nan_and_garbage_are_refused(tmp_path, rig):
     p = tmp_path / "cal.json"
-    text = _table(rig).save(p).read_text().replace('"residual_rms_rad": 1e-06', '"residual_rms_rad": NaN', 1)
+    text = _table(rig).save(p).read_text().replace('"residual_rms_rad": 1e-06',
+                                                   '"residual_rms_rad": NaN', 1)
     p.write_text(text)
     with pytest.raises(TableError, match="not a calibration table"):
         load(p)

@@ -1,9 +1,10 @@
-"""Per-order linear algebra of the joint estimate (:mod:`orbitrig.calibration.signature`), compiled.
+"""Per-order linear algebra of the joint estimate (:mod:`orbitrig.calibration.joint_estimate`),
+compiled (numba).
 
 At each ring order n the joint method works with K×K complex matrices (K sensors, a handful):
 the covariance of the averages' scatter, its inverse, the projector onto the common ring
-phase vector φ(n). With numpy's batched calls most of the time went into dispatching dozens
-of small array operations per order band; :func:`ring_estimators` loops over the orders once
+phase vector φ(n). Numpy's batched calls would spend most of the time dispatching dozens of
+small array operations per order band; :func:`ring_estimators` loops over the orders once
 per step and does the K×K algebra in scalars (Gauss–Jordan with partial pivoting for the
 inverse: the matrices are Hermitian positive definite, the pivoting keeps it stable when a
 nuisance direction is weighted 10⁶ times the noise). One kernel rather than several keeps the
@@ -22,7 +23,8 @@ TAU_STEPS = 3
 
 
 @numba.njit(cache=True, nogil=True)
-def _solve_weights(cov, tau2, phi, A, Vi, g):
+def _solve_weights(cov: np.ndarray, tau2: float, phi: np.ndarray, A: np.ndarray,
+                   Vi: np.ndarray, g: np.ndarray) -> None:
     """For one order: V = cov + τ²I, Vi = V⁻¹ and g = V⁻¹φ / (φᴴV⁻¹φ) (so Ĝ = gᴴz)."""
     K = phi.size
     for k in range(K):
@@ -67,7 +69,8 @@ def _solve_weights(cov, tau2, phi, A, Vi, g):
 
 
 @numba.njit(cache=True, nogil=True)
-def ring_estimators(cov, phi, z, idx, ring, band):
+def ring_estimators(cov: np.ndarray, phi: np.ndarray, z: np.ndarray, idx: np.ndarray,
+                    ring: np.ndarray, band: int) -> tuple[np.ndarray, np.ndarray]:
     """Linear estimators L(n) (n, K, K) of the sensors' signatures at the ring orders ``idx``
     from their averages ``z`` (n, K), and the sensor-specific variance τ² (n).
 
@@ -133,7 +136,8 @@ def ring_estimators(cov, phi, z, idx, ring, band):
 
 
 @numba.njit(cache=True, nogil=True)
-def revolution_scatter(raw, ramp, w):
+def revolution_scatter(raw: np.ndarray, ramp: np.ndarray, w: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """The weighted mean over revolutions of per-revolution spectra and their scatter.
 
     ``raw`` (K, M, n): sensor k's spectrum in revolution m; ``ramp`` (K, n): the phase that
@@ -172,7 +176,7 @@ def revolution_scatter(raw, ramp, w):
 
 
 @numba.njit(cache=True, nogil=True)
-def _lag_correlation(x, N, d):
+def _lag_correlation(x: np.ndarray, N: int, d: float) -> float:
     """Re Σ_n x(n)·exp(−2πi n d/N) (powers of one phasor: no exp per order)."""
     step = complex(math.cos(-2.0 * math.pi * d / N), math.sin(-2.0 * math.pi * d / N))
     p = 1.0 + 0j
@@ -184,7 +188,7 @@ def _lag_correlation(x, N, d):
 
 
 @numba.njit(cache=True, nogil=True)
-def golden_peak(x, N, lo, hi, iterations):
+def golden_peak(x: np.ndarray, N: int, lo: float, hi: float, iterations: int) -> float:
     """Golden-section search of the maximum of Re Σ x(n)·exp(−2πi n d/N) over d in [lo, hi]
     (edges); returns the centre of the last bracket."""
     g = (math.sqrt(5.0) - 1.0) / 2.0
