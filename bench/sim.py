@@ -33,8 +33,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench._common import best_of, parser, report  # noqa: E402
 from orbitrig.fpga.rig import Rig  # noqa: E402
-from orbitrig.sim._physics_kernels import modal_rhs  # noqa: E402
-from orbitrig.sim.rig import _encoder_rows, build_bench, reduce, simulate  # noqa: E402
+from orbitrig.sim.physics.kernels import modal_rhs  # noqa: E402
+from orbitrig.sim.physics.model import build_model  # noqa: E402
+from orbitrig.sim.physics.reduction import reduce  # noqa: E402
+from orbitrig.sim.physics.simulation import simulate  # noqa: E402
 
 RIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples",
                    "paper-bench-rig.toml")
@@ -44,9 +46,9 @@ RATE = 50e3
 RK45_RTOLS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
 
 
-def _scipy_solve(bench, window: float, method: str, rtol: float, atol_scale: float):
+def _scipy_solve(model, window: float, method: str, rtol: float, atol_scale: float):
     """Integrate the full model with scipy; returns (x, y on the output grid, nfev, wall s)."""
-    red = reduce(bench, bench.Phi.shape[1])
+    red = reduce(model, model.Phi.shape[1])
     m = red.m
     a = red.args
     ub = np.zeros(red.P.shape[0])
@@ -67,7 +69,7 @@ def _scipy_solve(bench, window: float, method: str, rtol: float, atol_scale: flo
     if not sol.success:
         raise RuntimeError(f"{method} failed: {sol.message}")
     grid = np.arange(int(round(window * RATE)) + 1) / RATE
-    xy = _encoder_rows(bench)[:2] @ red.Phi @ sol.sol(grid)[:m]
+    xy = model.encoder_rows()[:2] @ red.Phi @ sol.sol(grid)[:m]
     return xy[0], xy[1], sol.nfev, wall
 
 
@@ -83,30 +85,30 @@ def main() -> None:
     rig = Rig.from_toml(RIG)
 
     t0 = time.perf_counter()
-    bench = build_bench(rig, 500.0, DEFECT, {"output_rate_hz": RATE})
-    simulate(bench, 0.001)                      # compiles (or loads) the kernels, ETD setup
+    model = build_model(rig, 500.0, DEFECT, {"output_rate_hz": RATE})
+    simulate(model, 0.001)                      # compiles (or loads) the kernels, ETD setup
     build_s = time.perf_counter() - t0
 
     # real-time factor of the default model
-    wall = best_of(lambda: simulate(bench, args.duration), args.repeat)
+    wall = best_of(lambda: simulate(model, args.duration), args.repeat)
     rtf = args.duration / wall
 
     # accuracy against the tight reference, and the RK45 baseline on the same equations
-    xr, yr, nfev_ref, wall_ref = _scipy_solve(bench, args.window, "DOP853", 1e-10, 1e-4)
+    xr, yr, nfev_ref, wall_ref = _scipy_solve(model, args.window, "DOP853", 1e-10, 1e-4)
     ptp = max(np.ptp(xr), np.ptp(yr))
 
     def err(x: np.ndarray, y: np.ndarray) -> float:
         return float(max(np.abs(x - xr).max(), np.abs(y - yr).max()) / ptp)
 
-    fast = simulate(bench, args.window)
+    fast = simulate(model, args.window)
     fast_err = err(fast.x, fast.y)
-    fast_wall = best_of(lambda: simulate(bench, args.window), max(5, args.repeat))
+    fast_wall = best_of(lambda: simulate(model, args.window), max(5, args.repeat))
     rk = None
     for rtol in RK45_RTOLS:
-        x, y, nfev, w = _scipy_solve(bench, args.window, "RK45", rtol, rtol * 1e2)
+        x, y, nfev, w = _scipy_solve(model, args.window, "RK45", rtol, rtol * 1e2)
         e = err(x, y)
         if e <= 0.01:
-            walls = [w] + [_scipy_solve(bench, args.window, "RK45", rtol, rtol * 1e2)[3]
+            walls = [w] + [_scipy_solve(model, args.window, "RK45", rtol, rtol * 1e2)[3]
                            for _ in range(max(0, args.repeat - 2))]
             rk = {"rtol": rtol, "err": e, "nfev": nfev, "wall": min(walls)}
             break

@@ -1,16 +1,16 @@
 """``orbitrig simulate SCENARIO.toml -o motion.h5 [--plot PNG]``: the shaft–bearing physics of a
-scenario (``orbitrig.sim.rig``), written to HDF5.
+scenario (``orbitrig.sim.physics``), written to HDF5.
 
 Registered in the ``orbitrig.commands`` entry-point group (host's CLI loads it without
-importing ``sim``). The scenario is read by ``orbitrig.sim.scenario``; its ``[physics]`` table holds the
-beam model's keys (``docs/physics.md``). The command always runs the beam model, whatever
-``[motion].model`` says.
+importing ``sim``). The scenario is read by ``orbitrig.sim.scenario``; its ``[physics]`` table
+holds the beam model's keys (``docs/physics.md``). The command always runs the beam model,
+whatever ``[motion].model`` says.
 
-Output file (``format = "orbitrig-motion"``, version 1): datasets ``/t`` (s), ``/theta`` (rad),
-``/x``, ``/y`` (m, encoder plane, sensors' frame), ``/omega`` (rad/s); with ``--nodes`` also
-``/nodes`` (n_t × n_dof, node dofs x y z θx θy θz per node, m and rad, then the motor angle) and
-``/contacts/<bearing>`` (n_t × rows × elements, N). Root attributes: the scenario text, the model
-summary (JSON), fault and cage orders, speed.
+Output file (``format = "orbitrig-motion"``, version 1, :mod:`orbitrig.sim.physics.motion_file`):
+datasets ``/t`` (s), ``/theta`` (rad), ``/x``, ``/y`` (m, encoder plane, sensors' frame),
+``/omega`` (rad/s); with ``--nodes`` also ``/nodes`` (n_t × n_dof, node dofs x y z θx θy θz per
+node, m and rad, then the motor angle) and ``/contacts/<bearing>`` (n_t × rows × elements, N).
+Root attributes: the scenario text, the model summary (JSON), fault and cage orders, speed.
 """
 
 from __future__ import annotations
@@ -21,16 +21,17 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from orbitrig.sim.errors import SimError
 
-FORMAT = "orbitrig-motion"
-VERSION = 1
+if TYPE_CHECKING:
+    from orbitrig.sim.physics.model import PhysicsModel
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``simulate`` subcommand to the ``orbitrig`` parser."""
     p = sub.add_parser("simulate", help="simulate the shaft-bearing physics of a scenario",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -50,19 +51,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _emit(obj: dict) -> None:
+def _emit(obj: dict[str, Any]) -> None:
     print(json.dumps(obj, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else
                      o.item() if isinstance(o, np.generic) else str(o)), flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the subcommand (errors are SimError subclasses, printed by the CLI as one line)."""
-    from orbitrig.sim.rig import build_bench, simulate
+    from orbitrig.sim.physics.model import build_model
+    from orbitrig.sim.physics.motion_file import write_motion_file
     try:
         from orbitrig.sim.scenario import Scenario
     except ImportError as exc:      # the scenario parser ships with the emulator
-        raise SimError(f"orbitrig simulate needs orbitrig.sim.scenario to read {args.scenario} ({exc})") \
-            from None
+        raise SimError(f"orbitrig simulate needs orbitrig.sim.scenario to read {args.scenario} "
+                       f"({exc})") from None
 
     sc = Scenario.load(args.scenario)
     if args.speed_rpm is not None:
@@ -81,37 +83,23 @@ def run(args: argparse.Namespace) -> int:
     physics = dict(sc.physics or {})
     if args.rate is not None:
         physics["output_rate_hz"] = float(args.rate)
-    bench = build_bench(sc.rig, rpm, sc.raw_defect, physics, str(args.scenario))
-    summary = bench.summary()
+    model = build_model(sc.rig, rpm, sc.raw_defect, physics, str(args.scenario))
+    summary = model.summary()
     progress = not args.no_progress and not args.json and sys.stderr.isatty()
     t0 = time.perf_counter()
     try:
-        import h5py
-        args.output.parent.mkdir(parents=True, exist_ok=True)
-        with h5py.File(args.output, "w") as f:
-            _attrs(f, sc, bench, summary)
-            if args.nodes:
-                m = simulate(bench, duration, store_nodes=True, store_contacts=True,
-                             progress=progress)
-                for name in ("t", "theta", "x", "y", "omega"):
-                    f.create_dataset(name, data=getattr(m, name))
-                f.create_dataset("nodes", data=m.nodes)
-                g = f.create_group("contacts")
-                for name, arr in m.contact_loads.items():
-                    g.create_dataset(name, data=arr)
-            else:
-                _stream(f, bench, duration, progress)
-            n = f["t"].shape[0]
-            stats = _stats(f)
+        written = write_motion_file(args.output, model, duration, scenario_text=sc.rig.text,
+                                    source=str(sc.source), summary=summary, nodes=args.nodes,
+                                    progress=progress)
     except OSError as exc:
         raise SimError(f"{args.output}: cannot write the motion file ({exc})") from None
     wall = time.perf_counter() - t0
-    result = {"output": str(args.output), "samples": n, "duration_s": duration,
-              "speed_rpm": rpm, "wall_s": round(wall, 3),
+    result = {"output": str(args.output), "samples": written.pop("samples"),
+              "duration_s": duration, "speed_rpm": rpm, "wall_s": round(wall, 3),
               "real_time_factor": round(duration / wall, 3) if wall > 0 else None,
-              **stats, "model": summary}
+              **written, "model": summary}
     if args.plot is not None:
-        _plot(args.output, args.plot, bench)
+        _plot(args.output, args.plot, model)
         result["plot"] = str(args.plot)
     if args.json:
         _emit(result)
@@ -120,63 +108,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _attrs(f, sc, bench, summary: dict) -> None:
-    f.attrs["format"] = FORMAT
-    f.attrs["version"] = VERSION
-    f.attrs["scenario"] = sc.rig.text
-    f.attrs["source"] = str(sc.source)
-    f.attrs["summary"] = json.dumps(summary)
-    f.attrs["speed_rpm"] = bench.speed_rad_s * 30 / math.pi
-    f.attrs["fault_order"] = np.nan if bench.fault_order is None else bench.fault_order
-    f.attrs["cage_order"] = np.nan if bench.cage_order is None else bench.cage_order
-    f.attrs["units"] = "t s, theta rad, x m, y m, omega rad/s; nodes m and rad; contacts N"
-    f.attrs["orbit_reference"] = bench.params.orbit_reference
-
-
-def _stream(f, bench, duration: float, progress: bool) -> None:
-    """Chunked run through the motion source: memory stays bounded on long runs."""
-    src = bench.motion_source()
-    dsets = {name: f.create_dataset(name, shape=(0,), maxshape=(None,), dtype="f8",
-                                    chunks=(65536,)) for name in ("t", "theta", "x", "y", "omega")}
-    bar = _bar(progress, duration)
-    chunk = 0.25
-    t = 0.0
-    first = True
-    try:
-        while t < duration - 1e-12:
-            t = min(duration, t + chunk)
-            m = src.advance(t)
-            sl = slice(0 if first else 1, None)       # chunks share their boundary sample
-            first = False
-            for name, ds in dsets.items():
-                data = getattr(m, name)[sl]
-                ds.resize(ds.shape[0] + data.size, axis=0)
-                ds[-data.size:] = data
-            if bar is not None:
-                bar[0].update(bar[1], completed=t)
-    finally:
-        if bar is not None:
-            bar[0].stop()
-
-
-def _bar(enabled: bool, total: float):
-    if not enabled:
-        return None
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-    prog = Progress(TextColumn("simulating"), BarColumn(),
-                    TextColumn("{task.completed:.2f}/{task.total:.2f} s"), TimeRemainingColumn(),
-                    transient=True)
-    prog.start()
-    return prog, prog.add_task("sim", total=total)
-
-
-def _stats(f) -> dict:
-    x, y, om = f["x"][:], f["y"][:], f["omega"][:]
-    return {"x_ptp_m": float(np.ptp(x)), "y_ptp_m": float(np.ptp(y)),
-            "omega_ptp_rad_s": float(np.ptp(om)), "omega_mean_rad_s": float(om.mean())}
-
-
-def _report(result: dict, summary: dict) -> None:
+def _report(result: dict[str, Any], summary: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
     con = Console()
@@ -206,7 +138,7 @@ def _report(result: dict, summary: dict) -> None:
         con.print(f"plot: {result['plot']}")
 
 
-def _plot(h5: Path, png: Path, bench) -> None:
+def _plot(h5: Path, png: Path, model: PhysicsModel) -> None:
     import h5py
     import matplotlib
     matplotlib.use("Agg")
@@ -225,7 +157,7 @@ def _plot(h5: Path, png: Path, bench) -> None:
     ax[0, 1].set_aspect("equal", adjustable="datalim")
     ax[1, 0].plot(t, om * 30 / math.pi, lw=0.8)
     ax[1, 0].set(xlabel="t (s)", ylabel="speed (rpm)", title="instantaneous speed")
-    freq = bench.omega / (2 * math.pi)
+    freq = model.omega / (2 * math.pi)
     ax[1, 1].bar(range(min(12, freq.size)), freq[:12])
     ax[1, 1].set(xlabel="mode", ylabel="Hz", title="linearised natural frequencies")
     fig.tight_layout()

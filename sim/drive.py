@@ -41,6 +41,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import can
 import cantools
@@ -96,12 +97,15 @@ class SimulatedDrive:
                         ("coast_time_constant_s", coast_time_constant_s)):
             if not v > 0:
                 raise DriveSimError(f"{name} must be > 0, got {v}")
-        for name, v in (("period_s", period_s), ("heartbeat_period_s", heartbeat_period_s),
-                        ("command_timeout_s", command_timeout_s)):
-            if v is not None and not v > 0:
-                raise DriveSimError(f"{name} must be > 0 (or None), got {v}")
+        for name, opt in (("period_s", period_s), ("heartbeat_period_s", heartbeat_period_s),
+                          ("command_timeout_s", command_timeout_s)):
+            if opt is not None and not opt > 0:
+                raise DriveSimError(f"{name} must be > 0 (or None), got {opt}")
         try:
-            self.db = cantools.database.load_file(str(dbc))
+            db = cantools.database.load_file(str(dbc))
+            if not isinstance(db, cantools.database.can.Database):
+                raise DriveSimError(f"{dbc}: not a usable drive DBC (not a CAN database)")
+            self.db = db
             self._cmd = self.db.get_message_by_name("Command")
             self._fb = self.db.get_message_by_name("Feedback")
             self._st = self.db.get_message_by_name("Status")
@@ -121,7 +125,7 @@ class SimulatedDrive:
         self.command_timeout_s = command_timeout_s
         self._bus = bus
         self._own_bus = bus is None
-        self._bus_args: dict[str, object] = {"interface": interface, "channel": channel}
+        self._bus_args: dict[str, Any] = {"interface": interface, "channel": channel}
         if interface == "virtual":
             self._bus_args["preserve_timestamps"] = True   # frames keep the instant they hold
         if bitrate:
@@ -270,7 +274,7 @@ class SimulatedDrive:
             self._fault_cause = 0
 
     def _fault_code(self, fault: str | int) -> int:
-        choices = self._st.get_signal_by_name("FaultCode").choices or {}
+        choices: dict[int, Any] = self._st.get_signal_by_name("FaultCode").choices or {}
         if isinstance(fault, int):
             if fault == 0 or (choices and fault not in choices):
                 raise DriveSimError(f"fault code {fault} is not a DBC fault "
@@ -371,7 +375,7 @@ class SimulatedDrive:
 
     def _on_command(self, msg: can.Message, t: float) -> None:
         try:
-            d = self._cmd.decode(bytes(msg.data), decode_choices=False)
+            d: Any = self._cmd.decode(bytes(msg.data), decode_choices=False)
         except Exception:       # a malformed frame from another node is not ours to crash on
             return
         rc = ReceivedCommand(t, float(d["SpeedSetpoint"]), float(d["Acceleration"]),

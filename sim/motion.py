@@ -1,5 +1,6 @@
-"""Shaft motion at the encoder plane: what the physics (``orbitrig.sim.rig``) or the kinematic model
-(``orbitrig.sim.kinematic``) produce and what the sensor models (``orbitrig.sim.encoder``, ``orbitrig.sim.probes``) read.
+"""Shaft motion at the encoder plane: what the physics (``orbitrig.sim.physics``) or the
+kinematic model (``orbitrig.sim.kinematic``) produce and what the sensor models
+(``orbitrig.sim.encoder``, ``orbitrig.sim.probes``) read.
 
 Frame: the sensors' frame (sensor k at angle θ_k, x along θ = 0). ``theta`` is the shaft's
 rotation angle θ0 (rad, unwrapped, increasing for the positive direction); ``x``, ``y`` the

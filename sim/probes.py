@@ -53,7 +53,7 @@ class ProbeModel:
     resonance_q: float = DEFAULT_RESONANCE_Q
     resonance_rms_m: float = DEFAULT_RESONANCE_RMS_M
     seed: int = 0
-    _table: np.ndarray = field(default=None, repr=False)
+    _table: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # __post_init__
     _bank: ProbeBank | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -155,7 +155,9 @@ class ProbeBank:
             pos.append(a)
             vel.append(b)
         par, seeds, tables = self._pars[g]
-        return _codes_bank(c, float(clock_hz), g0, dt, *cols, par, seeds, tables, r0, rdt,
+        th, om, x, vx, y, vy = cols
+        return _codes_bank(c, float(clock_hz), g0, dt, th, om, x, vx, y, vy, par, seeds, tables,
+                           r0, rdt,
                            np.ascontiguousarray(np.stack(pos)),
                            np.ascontiguousarray(np.stack(vel)), normal_table())
 

@@ -8,7 +8,7 @@ the rig's own sections and these extra sections (reference: ``docs/emulator.md``
 * ``[motion]``: model = "kinematic" | "beam", and the kinematic motion's parameters;
 * ``[defect]``: bearing, ring, angle_deg, width_m, depth_m, profile (absent: healthy);
 * ``[faults]``: injected hardware faults (``orbitrig.sim.faults``);
-* ``[physics]``: the beam model's parameters (validated by ``orbitrig.sim.rig``).
+* ``[physics]``: the beam model's parameters (validated by ``orbitrig.sim.physics``).
 
 Extra keys of the rig sections: ``[encoder]`` signature_rms_rad, seed, distortion_rad,
 eccentricity_m, eccentricity_deg; ``[[sensor]]`` the interpolator and sin/cos error keys;
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -259,10 +260,12 @@ class Scenario:
                     build()
                 except ModelError as exc:
                     raise ScenarioError(f"{s}: {what}: {exc}") from None
-        for what, build in (("[encoder]", self.ring), ("[[sensor]]", self.angle_sensors),
-                            ("[[probe]]", self.probe_models)):
+        parts: tuple[tuple[str, Callable[[], object]], ...] = (
+            ("[encoder]", self.ring), ("[[sensor]]", self.angle_sensors),
+            ("[[probe]]", self.probe_models))
+        for what, build_part in parts:
             try:
-                build()
+                build_part()
             except ModelError as exc:
                 raise ScenarioError(f"{s}: {what}: {exc}") from None
 
@@ -424,18 +427,15 @@ class Scenario:
 
 
 def _beam_source(sc: Scenario) -> Any:
-    """The physics motion (issue 3's ``orbitrig.sim.rig.motion_source``) for ``[motion] model = "beam"``,
-    built from the rig, the raw ``[defect]`` and ``[physics]`` tables and the run's speed. Its
-    errors name the file and the key (each is a ``SimError``)."""
+    """The physics motion (:func:`orbitrig.sim.physics.simulation.motion_source`) for
+    ``[motion] model = "beam"``, built from the rig, the raw ``[defect]`` and ``[physics]``
+    tables and the run's speed. Its errors name the file and the key (each is a ``SimError``)."""
     try:
-        from orbitrig.sim import rig as physics
+        from orbitrig.sim.physics.simulation import motion_source as builder
     except ImportError:
-        physics = None
-    builder = getattr(physics, "motion_source", None) if physics is not None else None
-    if builder is None:
         raise ScenarioError(f"{sc.source}: [motion].model = \"beam\": the physics model "
-                            "(sim/rig.py motion_source) is not available in this installation; "
-                            "use model = \"kinematic\"")
+                            "(orbitrig.sim.physics) is not available in this installation; "
+                            "use model = \"kinematic\"") from None
     run = sc.run
     kwargs: dict[str, Any] = {"duration_s": sc.duration_s, "seed": run["seed"],
                               "source": sc.source}

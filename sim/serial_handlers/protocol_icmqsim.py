@@ -106,6 +106,8 @@ def parse_url(url: str) -> tuple[str, dict[str, object] | None, C.BridgeFaults, 
 class Serial(SerialBase):
     """The simulated port: bytes written go to the bridge firmware; its answers are read back."""
 
+    is_open: bool           # set by SerialBase; declared for the type checker
+
     def open(self) -> None:
         """Parse the URL, attach to (or create) the chip, start a fresh bridge."""
         if self.is_open:

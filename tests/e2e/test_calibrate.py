@@ -25,7 +25,7 @@ from orbitrig.calibration.table import load
 from orbitrig.fpga.rig import Rig
 from orbitrig.host.cli import main
 from orbitrig.host.recording import Recording
-from tests.e2e.beam_bench import beam_scenario
+from tests.e2e.physics_scenario import beam_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DURATION = "4"

@@ -19,7 +19,7 @@ from orbitrig.host.acquire import acquire
 from orbitrig.host.cli import main
 from orbitrig.host.pipeline import diagnose, read_recording
 from orbitrig.host.rio import open_session
-from tests.e2e.beam_bench import beam_scenario
+from tests.e2e.physics_scenario import beam_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from scipy import linalg
 
-from orbitrig.sim.beam import RX, RY, RZ, X, Y, Z, Beam, Disk, Material, Section, element_matrices
 from orbitrig.sim.errors import PhysicsConfigError
+from orbitrig.sim.physics.beam import (RX, RY, RZ, Beam, Disk, Material, Section, X, Y, Z,
+                                       element_matrices)
 
 E, NU, RHO = 210e9, 0.3, 7850.0
 G = E / (2 * (1 + NU))

@@ -12,8 +12,9 @@ from scipy import optimize, special
 
 from orbitrig.fpga.rig import Bearing as Spec
 from orbitrig.fpga.rig import Rig
-from orbitrig.sim.bearing import (Defect, RollingBearing, ball_contact_stiffness, roller_contact_stiffness)
 from orbitrig.sim.errors import PhysicsConfigError
+from orbitrig.sim.physics.bearing import (Defect, RollingBearing, ball_contact_stiffness,
+                                          roller_contact_stiffness)
 
 TEST = Spec("test", kind="ball", n_elements=11, rows=2, pitch_diameter_m=0.052,
             element_diameter_m=0.01349, contact_angle_deg=36.0, clearance_m=20e-6,

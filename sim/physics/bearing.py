@@ -2,8 +2,9 @@
 from the rings' relative displacement (paper Eq. 2–7), raceway defects (Eq. 8) and the
 non-radial contact force along the raceway normal (Eq. 9, section 2.4).
 
-The geometry and the characteristic orders come from the rig file's :class:`orbitrig.fpga.rig.Bearing`
-(``orders()``, ``fault_order()``), so ``sim`` and ``analysis`` use one formula.
+The geometry and the characteristic orders come from the rig file's
+:class:`orbitrig.fpga.rig.Bearing` (``orders()``, ``fault_order()``), so ``sim`` and ``analysis``
+use one formula.
 
 Conventions (SI): ``w`` is the displacement of the inner ring relative to the outer ring (m);
 ``theta_rot`` the rotation of the rotating ring relative to the fixed one (rad). Element j of
@@ -16,15 +17,19 @@ paper's Eq. 4–5 (δ_j = r_j − c), not half of it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from orbitrig.fpga.rig import Bearing as BearingSpec
-from orbitrig.sim._physics_kernels import (DEFECT_INNER, DEFECT_OUTER, bearing_contact,
-                                  bearing_tangent)
 from orbitrig.sim.errors import PhysicsConfigError
+from orbitrig.sim.physics.kernels import (
+    DEFECT_INNER,
+    DEFECT_OUTER,
+    bearing_contact,
+    bearing_tangent,
+)
 
 #: Hertz load–deflection exponents (paper Eq. 6): point contact 3/2, line contact 10/9.
 EXPONENT = {"ball": 1.5, "roller": 10.0 / 9.0}
@@ -154,7 +159,8 @@ class Defect:
     @classmethod
     def build(cls, ring: str, angle_deg: float, width_m: float, depth_m: float,
               profile: str | Callable[[np.ndarray], np.ndarray] = "rectangular",
-              edge_m: float | None = None, table: tuple[list, list] | None = None,
+              edge_m: float | None = None,
+              table: tuple[Sequence[float], Sequence[float]] | None = None,
               n_table: int = 4001, where: str = "[defect]",
               element_radius_m: float | None = None) -> Defect:
         """Build a defect. ``profile``: ``rectangular`` (window with smoothed edges of length

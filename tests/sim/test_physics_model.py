@@ -1,5 +1,6 @@
-"""The paper's bench (section 2.5): static equilibrium, accuracy of the fast integrator, the
-motion source, and the section's findings as assertions (Fig. 7, 9, 10)."""
+"""The physics model of the paper's test rig (section 2.5): static equilibrium, accuracy of
+the fast integrator, the motion source, and the section's findings as assertions (Fig. 7, 9,
+10)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ import pytest
 from scipy.signal import butter, sosfiltfilt
 
 from orbitrig.fpga.rig import Rig
-from orbitrig.sim.beam import RZ
+from orbitrig.sim.physics.beam import RZ
 from orbitrig.sim.errors import PhysicsConfigError
-from orbitrig.sim.rig import build_bench, motion_source, simulate
+from orbitrig.sim.physics.model import build_model
+from orbitrig.sim.physics.simulation import motion_source, simulate
 
 RATE = 50e3
 E, NU = 210e9, 0.3
@@ -30,14 +32,14 @@ def _defect(width=2.8e-3, depth=50e-6, profile="rectangular", angle=90.0) -> dic
             "depth_m": depth, "profile": profile}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _case(width: float | None, depth: float = 50e-6, profile: str = "rectangular",
           rpm: float = 500.0, duration: float = 0.06, envelope: bool = False) -> dict:
     """Simulate one case and reduce it to the quantities the paper discusses."""
     d = None if width is None else _defect(width, depth, profile)
-    b = build_bench(_rig(), rpm, d, {"output_rate_hz": RATE, "defect_envelope": envelope})
+    b = build_model(_rig(), rpm, d, {"output_rate_hz": RATE, "defect_envelope": envelope})
     m = simulate(b, duration)
-    out = {"m": m, "bench": b}
+    out = {"m": m, "model": b}
     s = b.defect_site or b.sites[0]
     th = math.radians(90.0)
     # towards the defect = the direction in which the rings close on its extra clearance
@@ -45,7 +47,7 @@ def _case(width: float | None, depth: float = 50e-6, profile: str = "rectangular
     hp = sosfiltfilt(butter(4, 2000, "hp", fs=RATE, output="sos"), into)
     out.update(into=into, hp=hp)
     if s.defect is not None:
-        mdl = s.model
+        mdl = s.bearing
         a = s.defect.half_width_m / mdl.raceway_radius("inner")
         cage = s.phase_t0 + mdl.cage_order * m.theta
         past = np.mod(cage - (s.defect.angle_rad - a), 2 * math.pi / mdl.n_elements)
@@ -66,7 +68,7 @@ def _case(width: float | None, depth: float = 50e-6, profile: str = "rectangular
 
 # -- static equilibrium -------------------------------------------------------------------------
 def test_static_equilibrium_carries_the_paper_loads():
-    b = build_bench(_rig(), 500.0, None, {})
+    b = build_model(_rig(), 500.0, None, {})
     total = np.zeros(3)
     for s in b.sites:
         total += s.static_force[:3]
@@ -84,7 +86,7 @@ def test_static_equilibrium_carries_the_paper_loads():
 
 
 def test_static_shaft_bending_matches_the_hand_calculation():
-    b = build_bench(_rig(), 500.0, None, {"gravity_m_s2": 0.0})
+    b = build_model(_rig(), 500.0, None, {"gravity_m_s2": 0.0})
     A = math.pi * 0.08 ** 2 / 4
     I = math.pi * 0.08 ** 4 / 64
     G = E / (2 * (1 + NU))
@@ -103,7 +105,7 @@ def test_static_shaft_bending_matches_the_hand_calculation():
 # -- accuracy of the fast integrator ----------------------------------------------------------
 def test_fast_integrator_matches_a_tight_reference_within_half_a_percent():
     fast = _case(2.8e-3, 50e-6, duration=0.03)["m"]
-    b = build_bench(_rig(), 500.0, _defect(), {"output_rate_hz": RATE, "integrator": "dopri5",
+    b = build_model(_rig(), 500.0, _defect(), {"output_rate_hz": RATE, "integrator": "dopri5",
                                                "rtol": 1e-9, "atol_m": 1e-14})
     ref = simulate(b, 0.03)
     ptp = max(np.ptp(ref.x), np.ptp(ref.y))
@@ -116,7 +118,7 @@ def test_fast_integrator_matches_a_tight_reference_within_half_a_percent():
 
 def test_motion_source_streams_the_same_motion_in_chunks():
     d = _defect()
-    whole = simulate(build_bench(_rig(), 500.0, d, {}), 0.03)
+    whole = simulate(build_model(_rig(), 500.0, d, {}), 0.03)
     src = motion_source(_rig(), d, {}, speed_rpm=500.0)
     assert src.fault_order == pytest.approx(6.654, abs=1e-3)
     parts = [src.advance(t) for t in (0.004, 0.0111, 0.02, 0.03)]
@@ -132,7 +134,7 @@ def test_motion_source_streams_the_same_motion_in_chunks():
     # velocities come with the samples (the emulator interpolates with them)
     vx = np.concatenate([parts[0].meta["vx"]] + [p.meta["vx"][1:] for p in parts[1:]])
     assert np.array_equal(vx, whole.meta["vx"])
-    fine = simulate(build_bench(_rig(), 500.0, d, {}), 0.01, output_rate_hz=400e3)
+    fine = simulate(build_model(_rig(), 500.0, d, {}), 0.01, output_rate_hz=400e3)
     fd = np.gradient(fine.x, fine.t)
     assert np.abs(fine.meta["vx"] - fd)[2:-2].max() < 0.01 * np.abs(fd).max()
     assert src.dt == pytest.approx(1 / 20e3) and parts[2].meta["k0"] == round(0.0111 * 20e3)
@@ -143,7 +145,7 @@ def test_motion_source_streams_the_same_motion_in_chunks():
 
 
 def test_node_states_contact_loads_and_any_axial_position():
-    b = build_bench(_rig(), 500.0, _defect(), {"output_rate_hz": RATE})
+    b = build_model(_rig(), 500.0, _defect(), {"output_rate_hz": RATE})
     m = simulate(b, 0.02, store_nodes=True, store_contacts=True)
     x, y = m.displacement_at(b.encoder_z)
     assert x == pytest.approx(m.x, abs=1e-15) and y == pytest.approx(m.y, abs=1e-15)
@@ -221,7 +223,7 @@ def test_speed_changes_the_shock_spacing_not_the_amplitude():
         up = np.flatnonzero(np.diff((c["into"] > 0.5 * c["peak"]).astype(int)) == 1)
         starts = [up[0]] + [i for j, i in zip(up, up[1:]) if i - j > 0.5 * c["period"] * RATE]
         gaps = np.diff(c["m"].t[starts])
-        bpfi = c["bench"].fault_order * rpm / 60
+        bpfi = c["model"].fault_order * rpm / 60
         assert gaps.size >= 1
         assert gaps == pytest.approx(np.full(gaps.size, 1 / bpfi), rel=0.01)
 
@@ -233,7 +235,7 @@ def test_speed_changes_the_shock_spacing_not_the_amplitude():
     {"mode_cutoff_hz": 8000.0}, {"n_nodes": 12},
     {"support_model": "linear", "support_damping_ns_m": 2000.0}])
 def test_model_options_build_and_run(physics):
-    b = build_bench(_rig(), 400.0, _defect(), physics)
+    b = build_model(_rig(), 400.0, _defect(), physics)
     m = simulate(b, 0.02)
     assert np.all(np.isfinite(m.x)) and 2e-6 < np.ptp(m.y) < 1e-4
     assert np.ptp(m.omega) > 0.01
@@ -243,7 +245,7 @@ def test_model_options_build_and_run(physics):
 
 def test_linearised_support_bearings_follow_the_hertz_ones():
     hertz = _case(2.8e-3, 50e-6, duration=0.03)["m"]
-    b = build_bench(_rig(), 500.0, _defect(), {"output_rate_hz": RATE, "support_model": "linear"})
+    b = build_model(_rig(), 500.0, _defect(), {"output_rate_hz": RATE, "support_model": "linear"})
     assert [s.name for s in b.contact_sites] == ["test", "test2"]
     lin = simulate(b, 0.03, store_contacts=True)
     assert set(lin.contact_loads) == {"test", "test2"}
@@ -256,13 +258,13 @@ def test_defect_profile_from_a_point_table_or_a_function():
     a = 1.4e-3
     table = {"defect_table_u_m": [-a, -a / 2, a / 2, a],
              "defect_table_depth_m": [0.0, 40e-6, 40e-6, 0.0]}
-    b = build_bench(_rig(), 500.0, _defect(profile="table"), table)
+    b = build_model(_rig(), 500.0, _defect(profile="table"), table)
     assert b.defect_site.defect.depth_m == pytest.approx(40e-6)
-    f = build_bench(_rig(), 500.0, _defect(), {},
+    f = build_model(_rig(), 500.0, _defect(), {},
                     defect_profile=lambda u: 30e-6 * (1 - (u / a) ** 2))
     assert f.defect_site.defect.depth_m == pytest.approx(30e-6, rel=1e-6)
-    for bench in (b, f):
-        m = simulate(bench, 0.02)
+    for model in (b, f):
+        m = simulate(model, 0.02)
         assert 2e-6 < np.ptp(m.y) < 1e-4
 
 
@@ -279,7 +281,7 @@ def test_defect_profile_from_a_point_table_or_a_function():
 ])
 def test_bad_parameters_name_the_key(physics, defect, match):
     with pytest.raises(PhysicsConfigError, match=match):
-        build_bench(_rig(), 500.0, defect, physics, source="s.toml")
+        build_model(_rig(), 500.0, defect, physics, source="s.toml")
 
 
 def test_unbalanced_axial_load_is_explained():
@@ -288,9 +290,9 @@ def test_unbalanced_axial_load_is_explained():
                         text[text.index("[drive]"):], "one.toml")
     assert [b.name for b in one.bearings] == ["test", "main1", "main2"]
     with pytest.raises(PhysicsConfigError, match="axial_load_n = 4000 N cannot be reacted"):
-        build_bench(one, 500.0, None, {})
-    b = build_bench(one, 500.0, None, {"axial_load_n": 0.0})
+        build_model(one, 500.0, None, {})
+    b = build_model(one, 500.0, None, {"axial_load_n": 0.0})
     assert b.sites[0].static_force[1] == pytest.approx(8800.0)
     with pytest.raises(PhysicsConfigError, match="speed_rpm must be > 0"):
-        build_bench(one, 0.0, None, {"axial_load_n": 0.0})
+        build_model(one, 0.0, None, {"axial_load_n": 0.0})
     assert RZ == 5

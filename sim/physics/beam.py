@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy import linalg
@@ -329,8 +330,10 @@ class Beam:
             if not 0 <= int(node) < self.n_nodes:
                 raise PhysicsConfigError(f"beam: spring at node {node}, but nodes are "
                                          f"0..{self.n_nodes - 1}")
-            ks = ((float(k), float(k), 0.0, 0.0, 0.0, 0.0) if np.isscalar(k)
-                  else tuple(map(float, k)))
+            value: Any = k          # one number or six
+            single = bool(np.isscalar(value))
+            ks = ((float(value), float(value), 0.0, 0.0, 0.0, 0.0) if single
+                  else tuple(map(float, value)))
             if len(ks) != 6:
                 raise PhysicsConfigError(f"beam: spring at node {node} needs 1 or 6 values")
             for f, kv in enumerate(ks):
@@ -364,7 +367,7 @@ class Beam:
                 sel[f::6] = True
             v = np.where(sel, shape, 0.0)
             parts[kind] = float(v @ K @ v)
-        return max(parts, key=parts.get)
+        return max(parts, key=parts.__getitem__)
 
     def natural_frequencies(self, count: int = 12,
                             springs: dict[int, float | tuple[float, ...]] | None = None
