@@ -1,19 +1,20 @@
 """Acquisition: configure the capture core from the rig file, stream, decode, record, stop.
 
-One thread owns the board while streaming (:class:`_Reader`): it reads the DMA FIFO and hands
-the chunks to the acquisition thread through a bounded queue; when the queue is full it waits,
-the board's buffer fills, and the core reports what it had to drop in-band (overflow records),
-so nothing is ever lost silently on the host side. The acquisition thread appends the raw words
-to the recording, decodes them incrementally with ``orbitrig.fpga.words.StreamDecoder`` (the one codec),
-turns every anomaly into an event, shows the live status and flushes the file at least every
-``flush_interval_s``. Memory stays bounded by the queue and one flush interval of data.
+Two threads while streaming: the board thread (:class:`~orbitrig.host.dma_reader.DmaReader`)
+reads the DMA FIFO and hands the chunks over through a bounded queue; the acquisition thread
+(:func:`acquire`'s loop) passes them to a :class:`~orbitrig.host.stream_recorder.StreamRecorder`,
+which writes the raw words and the decoded views and turns every anomaly into an event, shows
+the live status and flushes the file at least every ``flush_interval_s``
+(:class:`~orbitrig.host.acquire_tuning.Tuning` holds the knobs). Memory stays bounded by the
+queue and one flush interval of data. This module holds the run itself: configuring the core,
+the hooks beside it (:class:`AcquisitionHook`), the loop, the stop and the final
+:class:`AcquisitionSummary`.
 
 Stops: on the duration (capture time, from the word stream), on Ctrl-C / SIGINT / SIGTERM or a
 ``stop_event`` (clean: the core is disarmed, its FIFO drained, the file completed), when the
 source ends by itself (an emulated scenario's end), or on a fatal error (the error is recorded in
 the file, the file is closed, :class:`AcquisitionError` is raised).
 """
-
 from __future__ import annotations
 
 import json
@@ -22,42 +23,26 @@ import signal
 import socket
 import threading
 import time
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from orbitrig.fpga import words as W
 from orbitrig.fpga.errors import RegisterError
 from orbitrig.fpga.registers import DMA_FIFO_NAME, register_map
 from orbitrig.fpga.rig import Rig
-from orbitrig.host.edge_checks import EdgeTiming
+from orbitrig.host.acquire_tuning import Tuning
+from orbitrig.host.dma_reader import DmaReader, QueueItem
 from orbitrig.host.errors import AcquisitionError, HostError, RecordingError
-from orbitrig.host.recording import RecordingWriter, event_row, make_events
+from orbitrig.host.recording_format import event_row
+from orbitrig.host.recording_writer import RecordingWriter
 from orbitrig.host.rio import BoardSession, check_rig_fits, open_session
-from orbitrig.host.status import LiveFigures, QuietStatus, StatusDisplay
+from orbitrig.host.status import QuietStatus, StatusDisplay
+from orbitrig.host.stream_recorder import StreamRecorder
 
-
-@dataclass(frozen=True)
-class Tuning:
-    """Knobs of the acquisition loop (defaults suit the paper's rates and an sbRIO)."""
-
-    max_chunk_words: int = 1 << 17       # largest single DMA read
-    poll_interval_s: float = 0.005       # wait after a small read, so reads batch up
-    read_timeout_ms: int = 200           # a blocking read that gets nothing is a read timeout
-    queue_chunks: int = 16               # reader → recorder queue bound (chunks)
-    stall_timeout_s: float = 10.0        # no word at all for this long while armed: fatal
-    drain_timeout_s: float = 5.0         # after disarm, give up draining after this long
-    silence_s: float = 0.5               # a channel without edges this long is "silent"
-    gap_factor: float = 8.0              # an edge interval this many typical ones: a dropout
-    glitch_fraction: float = 1 / 16      # an edge interval shorter than this share of the
-    glitch_max_s: float = 2e-6           # typical one and than this: a glitch pulse
-    fifo_warn_fill: float = 0.8          # host buffer fill that raises fifo_near_full
-    flush_interval_s: float = 0.25       # the recording is flushed at least this often
-    status_interval_s: float = 0.25      # live status refresh
+__all__ = ["AcquisitionHook", "AcquisitionSummary", "Tuning", "acquire", "configure",
+           "core_settings", "record"]
 
 
 @dataclass
@@ -128,431 +113,6 @@ def configure(board: BoardSession, rig: Rig) -> dict[str, int]:
     for name, value in settings.items():
         board.write(name, value)
     return settings
-
-
-# --- the board thread --------------------------------------------------------------------
-class _Reader(threading.Thread):
-    """Owns the board while streaming: reads the DMA FIFO, disarms on request, drains."""
-
-    def __init__(self, board: BoardSession, fifo: Any, out: queue.Queue, tuning: Tuning,
-                 timeout_error: type) -> None:
-        super().__init__(name="orbitrig-dma-reader", daemon=True)
-        self.board, self.fifo, self.out, self.t = board, fifo, out, tuning
-        self.timeout_error = timeout_error
-        self.stop_request = threading.Event()
-        self.abort = threading.Event()
-        # the emulator's ground truth is read here too: the board has one owner while streaming
-        self.truth = board.truth
-        self._next_truth = 0.0
-        self.cpu_s = 0.0
-
-    def _put(self, item: tuple) -> bool:
-        while not self.abort.is_set():
-            try:
-                self.out.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def run(self) -> None:
-        try:
-            self._loop()
-        except BaseException as exc:  # noqa: BLE001 - hand every failure to the recorder
-            self._put(("error", exc, time.time()))
-        finally:
-            self.cpu_s = time.thread_time()
-
-    def _loop(self) -> None:
-        t, fifo = self.t, self.fifo
-        disarmed = False
-        natural = False
-        empty_checks = 0
-        deadline = 0.0
-        last_data = time.monotonic()
-        while not self.abort.is_set():
-            now = time.monotonic()
-            if self.truth is not None and now >= self._next_truth:
-                self._next_truth = now + t.flush_interval_s
-                if not self._put(("truth", self.truth.drain(), time.time())):
-                    return
-            if self.stop_request.is_set() and not disarmed:
-                self.board.write("Arm", 0)
-                disarmed, deadline = True, now + t.drain_timeout_s
-            try:
-                rem = int(fifo.read(0, 0).elements_remaining)
-                rv = fifo.read(min(rem, t.max_chunk_words), 0) if rem else None
-            except self.timeout_error:
-                # the driver failed a read of data it had announced: a transient DMA fault,
-                # recorded as a read timeout (the data stays in the buffer for the next read)
-                if not self._put(("timeout", time.time())):
-                    return
-                if time.monotonic() - last_data > t.stall_timeout_s:
-                    self._put(("error", *self._stalled()))
-                    return
-                time.sleep(t.poll_interval_s)
-                continue
-            if rv is not None:
-                data = _as_words(rv.data)
-                if not self._put(("words", data, int(rv.elements_remaining), time.time())):
-                    return
-                last_data = now
-                empty_checks = 0
-                if data.size < t.max_chunk_words // 4:
-                    time.sleep(t.poll_interval_s)
-                continue
-            if disarmed:
-                # done once the core's FIFO and the DMA buffer are both empty, twice in a row
-                empty_checks = empty_checks + 1 if self.board.read("FifoLevel") == 0 else 0
-                if empty_checks >= 2:
-                    if self.truth is not None:
-                        self._put(("truth", self.truth.drain(), time.time()))
-                    self._put(("end", "source_end" if natural else "stopped", time.time()))
-                    return
-                if now > deadline:
-                    self._put(("end", "drain_timeout", time.time()))
-                    return
-                time.sleep(t.poll_interval_s)
-                continue
-            if not self.board.read("Armed"):
-                # the core disarmed by itself (the end of an emulated scenario)
-                disarmed, natural, deadline = True, True, now + t.drain_timeout_s
-                continue
-            try:
-                rv = fifo.read(1, t.read_timeout_ms)
-            except self.timeout_error:
-                if not self._put(("timeout", time.time())):
-                    return
-                if time.monotonic() - last_data > t.stall_timeout_s:
-                    self._put(("error", *self._stalled()))
-                    return
-                continue
-            data = _as_words(rv.data)
-            last_data = time.monotonic()
-            if not self._put(("words", data, int(rv.elements_remaining), time.time())):
-                return
-
-    def _stalled(self) -> tuple:
-        return (AcquisitionError(
-            f"{self.board.resource}: no words for {self.t.stall_timeout_s:g} s while armed: "
-            "is the FPGA VI running and the DMA FIFO started?"), time.time())
-
-
-def _as_words(data: Any) -> np.ndarray:
-    """DMA data as uint64 words: numpy from the emulator, a list of ints from nifpga."""
-    if isinstance(data, np.ndarray):
-        return np.ascontiguousarray(data, dtype=np.uint64).reshape(-1)
-    return np.array(data, dtype=np.uint64).reshape(-1)
-
-
-# --- turning the stream into a recording -------------------------------------------------
-_EVENT_OF_ANOMALY = np.array([k.encode() for k in W.ANOMALY_KINDS], dtype="S24")
-_WARN_EVERY_S = 1.0
-
-
-class StreamRecorder:
-    """Decodes chunks, writes them and their events, and keeps the live figures."""
-
-    def __init__(self, rig: Rig, writer: RecordingWriter, *, clock_hz: float, start_tick: int,
-                 heartbeat_ticks: int, tuning: Tuning, status: QuietStatus,
-                 host_fifo_depth: int) -> None:
-        self.rig, self.writer, self.t, self.status = rig, writer, tuning, status
-        self.clock = float(clock_hz)
-        self.start_tick = int(start_tick)
-        self.decoder = W.StreamDecoder(heartbeat_ticks)
-        self.sensor_of = {s.channel: s.name for s in rig.sensors}
-        self.probe_of = {p.channel: p.name for p in rig.probes}
-        self.epr = {s.name: rig.edges_per_rev(s) for s in rig.sensors}
-        self.depth = max(int(host_fifo_depth), 1)
-        self.silence = int(round(tuning.silence_s * self.clock))
-        self.now_tick = self.start_tick      # capture time now: the last heartbeat's tick
-        self.last_tick = self.start_tick     # the latest timestamp of any kind (for the summary)
-        self.heartbeats = heartbeat_ticks > 0
-        self.words = 0
-        self.invalid = 0
-        self.overflows = 0
-        self.dropped = 0
-        self.edges = {s.name: 0 for s in rig.sensors}
-        self.samples = {p.name: 0 for p in rig.probes}
-        self.events: dict[str, int] = {}
-        self.last_edge: dict[str, int | None] = {s.name: None for s in rig.sensors}
-        self.silent = {s.name: False for s in rig.sensors}
-        self.timing = EdgeTiming(rig, self.clock, self.start_tick, gap_factor=tuning.gap_factor,
-                                 glitch_fraction=tuning.glitch_fraction,
-                                 glitch_max_s=tuning.glitch_max_s)
-        self.headers = 0
-        self.fifo_words = 0
-        self.max_fill = 0.0
-        self.fifo_high = False
-        self.timeouts = 0
-        self.cpu_s = 0.0
-        self._timeout_run = 0
-        self._timeout_tick = -1
-        self._warned: dict[str, tuple[float, int]] = {}
-        self._history: deque = deque(maxlen=64)
-        self._t0 = time.monotonic()
-
-    # -- events -----------------------------------------------------------------------------
-    def _record(self, ev: np.ndarray) -> None:
-        if ev.size:
-            self.writer.append_events(ev)
-            kinds, counts = np.unique(ev["kind"], return_counts=True)
-            for k, c in zip(kinds, counts):
-                name = k.decode()
-                self.events[name] = self.events.get(name, 0) + int(c)
-
-    def warn(self, kind: str, message: str) -> None:
-        """Show a warning, at most one per kind per second (the rest are counted)."""
-        now = time.monotonic()
-        last, held = self._warned.get(kind, (-1e9, 0))
-        if now - last < _WARN_EVERY_S:
-            self._warned[kind] = (last, held + 1)
-            return
-        extra = f" (+{held} more)" if held else ""
-        self._warned[kind] = (now, 0)
-        self.status.warn(message + extra)
-
-    def secs(self, tick: int) -> float:
-        """Seconds since arm."""
-        return (int(tick) - self.start_tick) / self.clock
-
-    # -- chunks -----------------------------------------------------------------------------
-    def feed(self, words: np.ndarray, wall: float) -> None:
-        """Record one chunk of DMA words."""
-        self.writer.append_words(words)
-        pos0 = self.words
-        self.words += int(words.size)
-        self._decoded(self.decoder.feed(words), wall, pos0)
-
-    def finish(self, wall: float) -> None:
-        """Flush the decoder (an overflow record left pending at the end) and open runs."""
-        last = self.decoder.finish()
-        if last is not None:
-            self._decoded(last, wall, self.words)
-        self._close_timeouts(wall)
-
-    def _decoded(self, dec: W.Decoded, wall: float, pos0: int) -> None:
-        an = dec.anomalies
-        jump_pos = an.pos[an.kind == W.ANOMALY_CODES["time_jump"]] if len(an) else ()
-        hb = dec.heartbeats
-        # capture time follows the heartbeats (one corrupted edge word must not end a run
-        # early); a core configured without periodic heartbeats is followed by its data
-        if len(hb):
-            ok = ~np.isin(hb.pos, jump_pos) if len(jump_pos) else slice(None)
-            ticks = hb.tick[ok]
-            if ticks.size:
-                self.now_tick = max(self.now_tick, int(ticks[-1]))
-        data_last = self.now_tick
-        for ch, e in dec.edges.items():
-            if not len(e):
-                continue
-            name = self.sensor_of.get(ch)
-            if name is None:
-                self._unexpected("edge", ch, len(e), e.tick, wall)
-                continue
-            self.writer.append_edges(name, e.tick, e.level, e.seq)
-            self.edges[name] += len(e)
-            data_last = max(data_last, int(e.tick[-1]))
-        for ch, a in dec.analog.items():
-            if not len(a):
-                continue
-            name = self.probe_of.get(ch)
-            if name is None:
-                self._unexpected("analog", ch, len(a), a.tick, wall)
-                continue
-            self.writer.append_analog(name, a.tick, a.code)
-            self.samples[name] += len(a)
-            data_last = max(data_last, int(a.tick[-1]))
-        self.last_tick = max(self.last_tick, data_last)
-        if not self.heartbeats:
-            self.now_tick = self.last_tick
-        if len(dec.overflows):
-            self._overflows(dec.overflows, wall)
-        if len(an):
-            self._anomalies(an, wall)
-        if dec.n_invalid:
-            self._invalid(dec, wall, pos0)
-        if len(dec.headers):
-            self._headers(dec.headers, wall)
-        for f in self.timing.feed(dec.edges, self.now_tick if self.heartbeats else None):
-            self._record(event_row(f.kind, channel=f.channel, tick_start=f.tick_start,
-                                   tick_end=f.tick_end, count=f.count, wall_time=wall,
-                                   message=f.message))
-            self.warn(f"{f.kind}:{f.channel}", f.message)
-        self._silence(dec, wall)
-        if self._timeout_run and dec.n_words:
-            self._close_timeouts(wall)
-
-    def _overflows(self, ov: W.Table, wall: float) -> None:
-        ev = make_events(len(ov))
-        ev["kind"] = b"overflow"
-        ev["pos"] = ov.pos
-        ev["tick_start"] = ov.first_tick
-        ev["tick_end"] = ov.end_tick
-        ev["count"] = ov.count
-        ev["wall_time"] = wall
-        ev["message"] = [f"core dropped {c} events from t = {self.secs(a):.6f} s to "
-                         f"{self.secs(b):.6f} s".encode()
-                         for c, a, b in zip(ov.count[:64], ov.first_tick[:64], ov.end_tick[:64])] \
-            + [b"core dropped events"] * max(0, len(ov) - 64)
-        self._record(ev)
-        n, d = len(ov), int(ov.count.sum())
-        self.overflows += n
-        self.dropped += d
-        self.warn("overflow", f"overflow: the core dropped {d} events "
-                              f"({n} record{'s' if n > 1 else ''}) near t = "
-                              f"{self.secs(int(ov.first_tick[0])):.3f} s")
-
-    def _anomalies(self, an: W.Table, wall: float) -> None:
-        ev = make_events(len(an))
-        ev["kind"] = _EVENT_OF_ANOMALY[an.kind.astype(np.int64)]
-        ev["channel"] = an.channel
-        ev["pos"] = an.pos
-        ev["tick_start"] = an.tick_start
-        ev["tick_end"] = an.tick_end
-        ev["count"] = an.count
-        ev["wall_time"] = wall
-        self._record(ev)
-        for code in np.unique(an.kind):
-            sel = an.kind == code
-            kind = W.ANOMALY_KINDS[int(code)]
-            chans = [int(c) for c in np.unique(an.channel[sel]) if c >= 0]
-            names = {"analog_backwards": self.probe_of}.get(kind, self.sensor_of)
-            who = (" on " + ", ".join(names.get(c, f"channel {c}") for c in chans)) if chans \
-                else ""
-            n = int(sel.sum())
-            cnt = int(an.count[sel].sum())
-            what = {"missing_edges": f"{cnt} missing edges (sequence jumps)",
-                    "edge_backwards": "edge timestamps going backwards",
-                    "analog_backwards": "analog timestamps going backwards",
-                    "stall": "heartbeats late (capture stalled)",
-                    "time_jump": "timestamp jump",
-                    "no_anchor": "timestamped words before the first heartbeat",
-                    "overflow_unanchored": "overflow record without its heartbeat"}.get(kind, kind)
-            self.warn(kind, f"{what}{who} ({n}×) near t = "
-                            f"{self.secs(int(an.tick_start[sel][0])):.3f} s")
-
-    def _invalid(self, dec: W.Decoded, wall: float, pos0: int) -> None:
-        n = dec.n_invalid
-        first = int(dec.invalid[0])
-        self.invalid += n
-        ev = event_row("invalid_words", pos=first, tick_start=self.now_tick,
-                       tick_end=self.now_tick, count=n, wall_time=wall,
-                       message=f"{n} invalid words, the first at word {first}")
-        self._record(ev)
-        self.warn("invalid_words", f"{n} invalid words (first at word {first})")
-
-    def _headers(self, hd: W.Table, wall: float) -> None:
-        for i in range(len(hd)):
-            self.headers += 1
-            if self.headers == 1:
-                continue
-            self._record(event_row("header", pos=int(hd.pos[i]), tick_start=self.now_tick,
-                                   wall_time=wall, message="HEADER word in mid-stream: the core "
-                                   "was re-armed"))
-            self.warn("header", "the core was re-armed mid-stream (second HEADER word)")
-
-    def _unexpected(self, what: str, ch: int, n: int, ticks: np.ndarray, wall: float) -> None:
-        self._record(event_row("unexpected_channel", channel=ch, count=n,
-                               tick_start=int(ticks[0]), tick_end=int(ticks[-1]), wall_time=wall,
-                               message=f"{n} {what} words on channel {ch}, which the rig file "
-                                       "does not name (kept in /raw/words only)"))
-        self.warn("unexpected_channel", f"{what} words on channel {ch}: not in the rig file")
-
-    def _silence(self, dec: W.Decoded, wall: float) -> None:
-        limit = self.silence
-        rows = []
-        for ch, name in self.sensor_of.items():
-            ticks = self.timing.kept.get(ch)     # edges in time order (damaged words left out)
-            prev = self.last_edge[name]
-            ref = self.start_tick if prev is None else prev
-            if ticks is not None and ticks.size:
-                d = np.diff(ticks, prepend=ref)
-                for i in np.flatnonzero(d > limit)[:16]:
-                    a = int(ref if i == 0 else ticks[i - 1])
-                    b = int(ticks[i])
-                    if not self.silent[name]:
-                        rows.append(("channel_silent", ch, a, a + limit,
-                                     f"{name}: no edges for {self.t.silence_s:g} s after "
-                                     f"t = {self.secs(a):.3f} s"))
-                    rows.append(("channel_resumed", ch, a, b,
-                                 f"{name}: edges again at t = {self.secs(b):.3f} s after "
-                                 f"{(b - a) / self.clock:.3f} s of silence"))
-                    self.silent[name] = False
-                self.last_edge[name] = int(ticks[-1])
-            elif not self.silent[name] and self.now_tick - ref > limit:
-                self.silent[name] = True
-                rows.append(("channel_silent", ch, ref, self.now_tick,
-                             f"{name}: no edges since t = {self.secs(ref):.3f} s"))
-        for kind, ch, a, b, msg in rows:
-            self._record(event_row(kind, channel=ch, tick_start=a, tick_end=b, wall_time=wall,
-                                   message=msg))
-            if kind == "channel_silent":
-                others = [n for n in self.sensor_of.values() if not self.silent[n]]
-                hint = " (shaft stopped?)" if not others else ""
-                self.warn(f"silent:{ch}", msg + hint)
-
-    # -- board-side conditions --------------------------------------------------------------
-    def fifo_level(self, remaining: int, wall: float) -> None:
-        """The host buffer's fill after a read."""
-        self.fifo_words = remaining
-        fill = remaining / self.depth
-        self.max_fill = max(self.max_fill, fill)
-        if not self.fifo_high and fill >= self.t.fifo_warn_fill:
-            self.fifo_high = True
-            self._record(event_row("fifo_near_full", tick_start=self.now_tick, count=remaining,
-                                   wall_time=wall,
-                                   message=f"host DMA buffer {100 * fill:.0f}% full "
-                                           f"({remaining} of {self.depth} words)"))
-            self.warn("fifo", f"host DMA buffer {100 * fill:.0f}% full: the host is not keeping up")
-        elif self.fifo_high and fill < self.t.fifo_warn_fill / 2:
-            self.fifo_high = False
-
-    def timeout(self, wall: float) -> None:
-        """One DMA read timed out."""
-        self.timeouts += 1
-        if self._timeout_run == 0:
-            self._timeout_tick = self.now_tick
-            self.warn("read_timeout", "DMA read timed out (nifpga FifoTimeoutError); "
-                                      "retrying")
-        self._timeout_run += 1
-
-    def _close_timeouts(self, wall: float) -> None:
-        if self._timeout_run:
-            n = self._timeout_run
-            self._record(event_row("read_timeout", tick_start=self._timeout_tick,
-                                   tick_end=self.now_tick, count=n, wall_time=wall,
-                                   message=f"{n} DMA reads timed out in a row "
-                                           "(nifpga FifoTimeoutError)"))
-            self._timeout_run = 0
-
-    # -- figures ----------------------------------------------------------------------------
-    @property
-    def elapsed_s(self) -> float:
-        """Capture time since arm (s)."""
-        return self.secs(self.now_tick)
-
-    def figures(self, duration_s: float | None) -> LiveFigures:
-        """Live figures; rates over the last ~1 s."""
-        now = time.monotonic()
-        snap = (now, self.words, self.last_tick, dict(self.edges))
-        self._history.append(snap)
-        old = self._history[0]
-        for h in self._history:
-            if now - h[0] <= 1.0:
-                break
-            old = h
-        dt_wall = now - old[0]
-        dt_cap = (self.last_tick - old[2]) / self.clock
-        wps = (self.words - old[1]) / dt_wall if dt_wall > 0 else 0.0
-        eps = {k: ((v - old[3][k]) / dt_cap if dt_cap > 0 else 0.0) for k, v in self.edges.items()}
-        rpm = {k: 60.0 * r / self.epr[k] for k, r in eps.items()}
-        return LiveFigures(
-            elapsed_s=self.elapsed_s, duration_s=duration_s, words=self.words, words_per_s=wps,
-            edges_per_s=eps, rpm=rpm, fifo_fill=self.fifo_words / self.depth,
-            fifo_words=self.fifo_words, overflow_events=self.overflows,
-            dropped_events=self.dropped, invalid_words=self.invalid,
-            read_timeouts=self.timeouts, events=sum(self.events.values()))
 
 
 # --- the acquisition ---------------------------------------------------------------------
@@ -628,8 +188,8 @@ def acquire(board: BoardSession, output: str | Path, *, rig: Rig | None = None,
                          heartbeat_ticks=settings["HeartbeatPeriodTicks"], tuning=t,
                          status=display, host_fifo_depth=depth)
     stop = stop_event or threading.Event()
-    q: queue.Queue = queue.Queue(maxsize=t.queue_chunks)
-    reader = _Reader(board, fifo, q, t, FifoTimeoutError)
+    q: queue.Queue[QueueItem] = queue.Queue(maxsize=t.queue_chunks)
+    reader = DmaReader(board, fifo, q, t, FifoTimeoutError)
     started: list[Any] = []
     reason, error = "stopped", None
     wall0 = time.monotonic()
@@ -640,7 +200,7 @@ def acquire(board: BoardSession, output: str | Path, *, rig: Rig | None = None,
                     h.on_start(writer, board)
                 started.append(h)
             board.write("Arm", 1)
-            rec._record(event_row("start", tick_start=start_tick, tick_end=start_tick,
+            rec.add_events(event_row("start", tick_start=start_tick, tick_end=start_tick,
                                   message=f"armed {board.resource}"))
             reader.start()
             cpu0 = time.thread_time()
@@ -676,7 +236,7 @@ def _disarm(board: BoardSession) -> None:
         pass
 
 
-def _stream(board: BoardSession, q: queue.Queue, reader: _Reader, rec: StreamRecorder,
+def _stream(board: BoardSession, q: queue.Queue[QueueItem], reader: DmaReader, rec: StreamRecorder,
             writer: RecordingWriter, display: QuietStatus, stop: threading.Event,
             sig: _Signals, duration_s: float | None,
             t: Tuning) -> tuple[str, BaseException | None]:
@@ -743,7 +303,7 @@ def _finish(board: BoardSession, fifo: Any, rec: StreamRecorder, writer: Recordi
     try:
         reg = board.read("DroppedEvents")
         if reg != rec.dropped and not (reg == 0xFFFFFFFF and rec.dropped >= reg):
-            rec._record(event_row("dropped_mismatch", count=reg, tick_end=rec.now_tick,
+            rec.add_events(event_row("dropped_mismatch", count=reg, tick_end=rec.now_tick,
                                   wall_time=wall,
                                   message=f"DroppedEvents register {reg} but the overflow records "
                                           f"sum to {rec.dropped}"))
@@ -771,8 +331,8 @@ def _finish(board: BoardSession, fifo: Any, rec: StreamRecorder, writer: Recordi
             error, reason = exc, "error"
     msg = str(error) if error is not None else ""
     if error is not None:
-        rec._record(event_row("error", tick_start=rec.now_tick, wall_time=wall, message=msg))
-    rec._record(event_row("stop", tick_start=rec.now_tick, wall_time=wall,
+        rec.add_events(event_row("error", tick_start=rec.now_tick, wall_time=wall, message=msg))
+    rec.add_events(event_row("stop", tick_start=rec.now_tick, wall_time=wall,
                           message=reason + (f": {msg}" if msg else "")))
     wall_s = time.monotonic() - wall0
     summary = AcquisitionSummary(

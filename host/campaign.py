@@ -32,27 +32,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from orbitrig.host.campaign_manifest import Item, Manifest, ManifestError, assign_keys, load_manifest
+from orbitrig.host.campaign_manifest import Item, Manifest, assign_keys, load_manifest
 from orbitrig.host.campaign_task import check_diagnosis_options, one_line, run_item, warm_up
-from orbitrig.host.errors import HostError
+from orbitrig.common import version
+from orbitrig.host.errors import CampaignError
 
 #: environment of the local workers: one thread per worker process for every library that
 #: would otherwise start its own pool (the tasks are independent and CPU-bound)
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "NUMEXPR_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 LOOPBACK = "127.0.0.1"
-
-
-class CampaignError(HostError):
-    """A campaign cannot run (output folder, scheduler, workers); the message says what to do."""
-
-
-def _version() -> str:
-    try:
-        from importlib.metadata import version
-        return version("orbitrig")
-    except Exception:  # a source tree without installed metadata
-        return ""
 
 
 # -- stored results ----------------------------------------------------------------------------
@@ -123,7 +112,7 @@ def plan_campaign(manifest: str | Path | Manifest, outdir: str | Path,
     (``force``: recompute everything). Writes each emulated item's scenario file."""
     man = manifest if isinstance(manifest, Manifest) else load_manifest(manifest)
     check_diagnosis_options(man.diagnosis, str(man.path))
-    assign_keys(man, _version())
+    assign_keys(man, version())
     out = Path(outdir)
     if out.exists() and not out.is_dir():
         raise CampaignError(f"-o {out}: is a file; give a folder for the results")
@@ -396,5 +385,5 @@ def finish(plan: Plan, run: CampaignRun | None = None, report: bool = True) -> d
     return summary
 
 
-__all__ = ["CampaignError", "ManifestError", "Plan", "ResultStore", "plan_campaign",
+__all__ = ["Plan", "ResultStore", "plan_campaign",
            "run_campaign", "results_table", "finish", "dask_client", "item_spec"]

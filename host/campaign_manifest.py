@@ -27,16 +27,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from orbitrig.host.errors import HostError
+from orbitrig.host.errors import ManifestError
 
 #: bumped when the meaning of a stored result changes (old results are then recomputed)
 RESULT_FORMAT = 1
 
 Scalar = str | int | float | bool
-
-
-class ManifestError(HostError):
-    """A campaign manifest is malformed; the message names the file and the key."""
 
 
 # -- TOML writing ----------------------------------------------------------------------------

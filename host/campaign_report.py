@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 
 from orbitrig.analysis import plots  # noqa: E402
 from orbitrig.host.campaign_manifest import Manifest  # noqa: E402
+from orbitrig.host.errors import ManifestError  # noqa: E402
 from orbitrig.host.report import Image, Section, default_meta, write_report  # noqa: E402
 
 UM = 1e6
@@ -53,7 +54,6 @@ def axes_of(man: Manifest, df: Any) -> tuple[str | None, str | None]:
                                                and n != x), None)
     for name, what in ((x, "x"), (series, "series")):
         if name is not None and name not in df.columns:
-            from orbitrig.host.campaign_manifest import ManifestError
             raise ManifestError(f"{man.path}: [report].{what} = {name!r}: no item has that label")
     return x, series
 

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from orbitrig.analysis.indicators import spectral_indicator
 from orbitrig.fpga.errors import OrbitrigError
+from orbitrig.host.errors import ManifestError
 
 if TYPE_CHECKING:
     from orbitrig.host.pipeline import DiagnosisOptions, OrbitOptions
@@ -40,7 +41,6 @@ def manifest_options(options: dict[str, Any]) -> tuple[DiagnosisOptions, OrbitOp
 
 def check_diagnosis_options(options: dict[str, Any], where: str) -> None:
     """Fail early (on the client) on malformed ``[diagnosis]`` values."""
-    from orbitrig.host.campaign_manifest import ManifestError
     try:
         manifest_options(options)
     except OrbitrigError as exc:

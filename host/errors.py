@@ -1,18 +1,40 @@
-"""Errors of the host package. Each says what to do next.
+"""Errors of the host package, all of them. Each one's docstring says what to do next.
 
     OrbitrigError (orbitrig.fpga.errors)
     └── HostError
-        ├── ResourceError        the resource name cannot be opened (unknown backend, missing driver)
-        ├── FirmwareError        firmware identity/version or bitfile signature mismatch
-        ├── AcquisitionError     the acquisition stopped on a fatal condition
-        ├── RecordingError       a recording is missing, truncated, foreign or tampered
-        ├── UsageError           an option or argument value is malformed (names the option)
-        └── OutputError          an output file or folder cannot be written (names it)
+        ├── ResourceError           the resource name cannot be opened (unknown backend, driver)
+        ├── FirmwareError           firmware identity/version or bitfile signature mismatch
+        ├── AcquisitionError        the acquisition stopped on a fatal condition
+        ├── RecordingError          a recording is missing, truncated, foreign or tampered
+        ├── UsageError              an option or argument value is malformed (names the option)
+        ├── OutputError             an output file or folder cannot be written (names it)
+        ├── ReportError             a report cannot be written (names the path)
+        ├── ManifestError           a campaign manifest is malformed (names the file and key)
+        ├── CampaignError           a campaign cannot run (output folder, scheduler, workers)
+        ├── DriveError              the rig drive failed or cannot be reached
+        │   ├── DriveHeartbeatLost  the drive's heartbeat stopped (a stop request was sent)
+        │   ├── DriveFault          the drive reports a fault (``code``, ``name``)
+        │   └── DriveTimeout        the drive did not reach the requested state in time
+        └── SensorError             anything about a sensor's iC-MQ
+            ├── BridgeError         the serial bridge gave no valid answer after retries
+            │   └── BridgeTimeoutError  no (complete) answer within the timeout
+            ├── I2CNakError         the I²C device did not acknowledge (absent chip, address)
+            ├── ChipReleaseError    CHPREL is not an iC-MQ release, or not the file's release
+            ├── VerifyError         a read-back differs from what was written (EEPROM untouched)
+            └── SensorConfigError   a sensor configuration file is malformed (names file, key)
+
+``UsageError`` and ``SensorConfigError`` are also ``ValueError``s (a bad value handed in).
 """
 
 from __future__ import annotations
 
 from orbitrig.fpga.errors import OrbitrigError
+
+__all__ = ["AcquisitionError", "BridgeError", "BridgeTimeoutError", "CampaignError",
+           "ChipReleaseError", "DriveError", "DriveFault", "DriveHeartbeatLost", "DriveTimeout",
+           "FirmwareError", "HostError", "I2CNakError", "ManifestError", "OutputError",
+           "RecordingError", "ReportError", "ResourceError", "SensorConfigError", "SensorError",
+           "UsageError", "VerifyError"]
 
 
 class HostError(OrbitrigError):
@@ -44,3 +66,71 @@ class UsageError(HostError, ValueError):
 class OutputError(HostError):
     """An output file cannot be written; the message names it (create its folder, or free the
     name)."""
+
+
+# -- reports and campaigns ------------------------------------------------------------------
+class ReportError(HostError):
+    """The report cannot be written; the message names the path (create its folder, free
+    space, or choose another path)."""
+
+
+class ManifestError(HostError):
+    """A campaign manifest is malformed; the message names the file and the key to fix."""
+
+
+class CampaignError(HostError):
+    """A campaign cannot run (output folder, scheduler, workers); the message says what to do."""
+
+
+# -- the rig drive --------------------------------------------------------------------------
+class DriveError(HostError):
+    """The rig drive failed or cannot be reached; the message says what to check."""
+
+
+class DriveHeartbeatLost(DriveError):
+    """The drive's heartbeat stopped; a stop request was sent. Check the drive and CAN cabling,
+    then reconnect."""
+
+
+class DriveFault(DriveError):
+    """The drive reports a fault (``code``: the DBC FaultCode, ``name`` its DBC name); clear its
+    cause, then reset the drive."""
+
+    def __init__(self, message: str, code: int = 0, name: str = "") -> None:
+        super().__init__(message)
+        self.code = code
+        self.name = name
+
+
+class DriveTimeout(DriveError):
+    """The drive did not reach the requested state in time; check its telemetry (``orbitrig
+    drive status``), the load and the ramp, or allow more time."""
+
+
+# -- the iC-MQ sensors ----------------------------------------------------------------------
+class SensorError(HostError):
+    """An iC-MQ sensor could not be configured or read; the message says what to check."""
+
+
+class BridgeError(SensorError):
+    """The serial bridge failed (bad frames, NAKs) after all retries; check the port and cable."""
+
+
+class BridgeTimeoutError(BridgeError):
+    """The bridge did not answer in time; check the port, baud rate and that it is powered."""
+
+
+class I2CNakError(SensorError):
+    """The I²C device did not acknowledge; check the sensor's supply, wiring and ENSL."""
+
+
+class ChipReleaseError(SensorError):
+    """The chip is not the iC-MQ release expected; use a configuration made for this chip."""
+
+
+class VerifyError(SensorError):
+    """Read-back differs from what was written; nothing was committed to the EEPROM."""
+
+
+class SensorConfigError(SensorError, ValueError):
+    """A sensor configuration file is malformed; fix the named key."""

@@ -26,7 +26,7 @@ from typing import Any
 from orbitrig.host import icmq_registers as R
 from orbitrig.host.icmq_bridge import I2CBridge, open_bridge
 from orbitrig.host.icmq_config import SensorConfig, apply_setting, check_reachable
-from orbitrig.host.icmq_errors import ChipReleaseError, I2CNakError, SensorError, VerifyError
+from orbitrig.host.errors import ChipReleaseError, I2CNakError, SensorError, VerifyError
 
 def _compare_mask(address: int) -> int:
     # Read-back compares every bit but END, whose read "does not return the chip's state"

@@ -21,7 +21,7 @@ from types import TracebackType
 
 import serial
 
-from orbitrig.host.icmq_errors import BridgeError, BridgeTimeoutError, I2CNakError
+from orbitrig.host.errors import BridgeError, BridgeTimeoutError, I2CNakError
 
 PROTOCOL_VERSION = 1
 SOF_REQUEST = 0xA5

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from orbitrig.host import icmq_registers as R
-from orbitrig.host.icmq_errors import SensorConfigError
+from orbitrig.host.errors import SensorConfigError
 
 FORMAT = "orbitrig-icmq"
 VERSION = 1

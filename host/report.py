@@ -19,11 +19,8 @@ import numpy as np
 
 from orbitrig.analysis import plots
 from orbitrig.analysis.diagnosis import Diagnosis
-from orbitrig.host.errors import HostError
-
-
-class ReportError(HostError):
-    """The report cannot be written; the message names the path."""
+from orbitrig.common import version
+from orbitrig.host.errors import ReportError
 
 
 @dataclass
@@ -107,12 +104,8 @@ def write_report(path: str | Path, title: str, sections: Sequence[Section],
 
 def default_meta(source: str) -> dict[str, str]:
     """Generated time, orbitrig version and source line of a report."""
-    try:
-        from importlib.metadata import version
-        ver = version("orbitrig")
-    except Exception:  # a source checkout without metadata
-        ver = "unknown"
-    return {"generated": time.strftime("%Y-%m-%d %H:%M:%S"), "orbitrig": ver, "source": source}
+    return {"generated": time.strftime("%Y-%m-%d %H:%M:%S"), "orbitrig": version(),
+            "source": source}
 
 
 def _um(v: float) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from orbitrig.fpga import words as W
-from orbitrig.host.recording import RecordingWriter
+from orbitrig.host.recording_writer import RecordingWriter
 
 
 class _Truth:

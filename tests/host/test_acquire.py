@@ -11,11 +11,13 @@ import pytest
 from nifpga.status import TransferAbortedError
 
 from orbitrig.fpga import words as W
-from orbitrig.host.acquire import AcquisitionHook, StreamRecorder, Tuning, acquire, record
+from orbitrig.host.acquire import AcquisitionHook, Tuning, acquire, record
 from orbitrig.host.errors import AcquisitionError, RecordingError
-from orbitrig.host.recording import Recording, RecordingWriter
+from orbitrig.host.recording import Recording
+from orbitrig.host.recording_writer import RecordingWriter
 from orbitrig.host.rio import open_session
 from orbitrig.host.status import QuietStatus
+from orbitrig.host.stream_recorder import StreamRecorder
 from tests.host.fakeboard import expected_words
 
 FAST = Tuning(read_timeout_ms=20, poll_interval_s=0.001, flush_interval_s=0.05)

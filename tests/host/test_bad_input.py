@@ -21,11 +21,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from orbitrig.fpga import words as W
-from orbitrig.host.acquire import StreamRecorder, Tuning
+from orbitrig.host.acquire import Tuning
 from orbitrig.host.cli import main
-from orbitrig.host.recording import EVENT_KINDS, Recording, RecordingWriter
+from orbitrig.host.recording import Recording
+from orbitrig.host.recording_format import EVENT_KINDS
+from orbitrig.host.recording_writer import RecordingWriter
 from orbitrig.host.status import QuietStatus
-from orbitrig.sim.emulator import generate_words
+from orbitrig.host.stream_recorder import StreamRecorder
+from orbitrig.sim.emulation import generate_words
 from tests.orbitrig_command import ORBITRIG
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -13,11 +13,12 @@ import pandas as pd
 import pytest
 
 from orbitrig.host.campaign import ResultStore, plan_campaign, results_table
-from orbitrig.host.campaign_manifest import (ManifestError, apply_overrides, assign_keys,
-                                    flatten_overrides, load_manifest, to_toml)
+from orbitrig.host.campaign_manifest import (apply_overrides, assign_keys, flatten_overrides,
+                                             load_manifest, to_toml)
 from orbitrig.host.campaign_report import campaign_report, group, separation
 from orbitrig.host.campaign_task import check_diagnosis_options, manifest_options, run_item
 from orbitrig.host.cli import main
+from orbitrig.host.errors import ManifestError
 
 ROOT = Path(__file__).resolve().parents[2]
 BENCH = ROOT / "examples" / "paper-bench.toml"
@@ -330,14 +331,14 @@ def test_cli_list_shows_items_without_running(tmp_path, capsys):
 
 
 def test_cli_ctrl_c_keeps_what_is_done_and_says_how_to_go_on(tmp_path, capsys, monkeypatch):
-    import orbitrig.host.cli.campaign as cli
+    import orbitrig.host.campaign as campaign
 
     def interrupted(plan, *a, on_row=None, **kw):
         row = {"key": plan.todo[0].key, "id": plan.todo[0].id, "status": "ok", "angle_I": 2.0}
         plan.store.put(row)
         plan.rows[row["key"]] = row
         raise KeyboardInterrupt
-    monkeypatch.setattr(cli, "run_campaign", interrupted)
+    monkeypatch.setattr(campaign, "run_campaign", interrupted)
     out = tmp_path / "o"
     assert main(["campaign", str(write(tmp_path, MATRIX)), "-o", str(out), "--no-report"]) == 130
     assert "run the same command again" in capsys.readouterr().err

@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 from orbitrig.fpga.rig import Rig
-from orbitrig.host import drive as D
-from orbitrig.host.drive import (Drive, DriveError, DriveFault, DriveHeartbeatLost, DriveTimeout,
-                        TelemetryRecorder, rpm, start_simulated_drive)
+from orbitrig.host import drive_can as D
+from orbitrig.host.drive_can import Drive, rpm, start_simulated_drive
+from orbitrig.host.drive_telemetry import TELEMETRY_DTYPE, TelemetryRecorder
+from orbitrig.host.errors import DriveError, DriveFault, DriveHeartbeatLost, DriveTimeout
 
 DB = cantools.database.load_file(str(D.DBC_PATH))
 
@@ -29,7 +30,7 @@ def bench():
 
     The heartbeat timeout is long (5 s) where a heartbeat loss is not the subject, and 2 s (100
     cycles) where it is: the simulated drive runs in this process, so a loaded machine delays its
-    frames (orbitrig.host.drive.SIMULATED_DRIVE_TIMEOUT_S says why)."""
+    frames (orbitrig.host.drive_can.SIMULATED_DRIVE_TIMEOUT_S says why)."""
     channel = f"drv-{uuid.uuid4().hex[:8]}"
     opened = []
 
@@ -134,7 +135,7 @@ def test_ramp_and_settle_with_telemetry(bench):
     assert s.speed_rpm == pytest.approx(300, abs=1) and s.state == "Running"
     assert took >= 300 / 1500 + 0.1                 # the ramp and the settle window
     rows = rec.array()
-    assert rows.dtype == D.TELEMETRY_DTYPE and len(rows) == rec.count >= 20
+    assert rows.dtype == TELEMETRY_DTYPE and len(rows) == rec.count >= 20
     # one row per 10 ms Feedback cycle, stamped with the drive's instants: no gap, no jitter
     assert np.allclose(np.diff(rows["time_s"]), 0.010, rtol=0, atol=1e-6)
     assert rows["time_s"][-1] >= t_end              # the rows reach the end of the recording
@@ -333,7 +334,7 @@ def test_recorder_hands_batches_to_a_sink_from_its_thread(bench):
         threads.add(threading.current_thread().name)
     with TelemetryRecorder(drv, sink, flush_s=0.03):
         until(lambda: len(batches) >= 3)
-    assert all(b.dtype == D.TELEMETRY_DTYPE for b in batches)
+    assert all(b.dtype == TELEMETRY_DTYPE for b in batches)
     assert threads <= {"drive-telemetry", threading.current_thread().name}
     times = np.concatenate([b["time_s"] for b in batches])
     assert np.allclose(np.diff(times), 0.010, rtol=0, atol=1e-6)   # no row lost between batches

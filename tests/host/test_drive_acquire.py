@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from orbitrig.host.cli import main
-from orbitrig.host.drive import RAD_S_PER_RPM, decode_status_word, status_word
+from orbitrig.host.drive_can import RAD_S_PER_RPM
+from orbitrig.host.drive_telemetry import decode_status_word, status_word
 from orbitrig.host.recording import Recording
 from orbitrig.sim import icmq_chip as S
 from tests.host.conftest import RIG_PATH

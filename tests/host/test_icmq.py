@@ -6,11 +6,11 @@ import uuid
 
 import pytest
 
-from orbitrig.host import icmq_registers as R
-from orbitrig.host.icmq import ICMQ, EepromLayout, diff_images, read_rig_sensor_configs, read_sensor_config
+from orbitrig.host.errors import ChipReleaseError, I2CNakError, SensorConfigError, VerifyError
+from orbitrig.host.icmq import (ICMQ, EepromLayout, diff_images, read_rig_sensor_configs,
+                                read_sensor_config)
 from orbitrig.host.icmq_bridge import SerialBridge
 from orbitrig.host.icmq_config import SensorConfig
-from orbitrig.host.icmq_errors import ChipReleaseError, I2CNakError, SensorConfigError, VerifyError
 from orbitrig.sim import icmq_chip as S
 
 

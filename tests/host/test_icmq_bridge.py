@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from orbitrig.host import icmq_bridge as B
-from orbitrig.host.icmq_errors import BridgeError, BridgeTimeoutError, I2CNakError
+from orbitrig.host.errors import BridgeError, BridgeTimeoutError, I2CNakError
 from orbitrig.sim import icmq_chip as S
 
 

@@ -7,8 +7,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from orbitrig.host import icmq_registers as R
+from orbitrig.host.errors import SensorConfigError
 from orbitrig.host.icmq_config import SensorConfig, apply_setting
-from orbitrig.host.icmq_errors import SensorConfigError
 from orbitrig.sim import icmq_chip as S
 
 

@@ -16,7 +16,9 @@ import pytest
 
 from orbitrig.fpga import words as W
 from orbitrig.host.errors import RecordingError
-from orbitrig.host.recording import EVENT_DTYPE, Recording, RecordingWriter, event_row
+from orbitrig.host.recording import Recording
+from orbitrig.host.recording_format import EVENT_DTYPE, event_row
+from orbitrig.host.recording_writer import RecordingWriter
 from tests.host.conftest import ROOT
 
 
@@ -137,7 +139,7 @@ import sys, time, numpy as np
 sys.path.insert(0, {root!r})
 from orbitrig.fpga.rig import Rig
 from orbitrig.fpga import words as W
-from orbitrig.host.recording import RecordingWriter
+from orbitrig.host.recording_writer import RecordingWriter
 rig = Rig.from_toml({rig!r})
 w = RecordingWriter({path!r}, rig, source="crash", start_tick=0, clock_hz=80e6)
 n = 0
