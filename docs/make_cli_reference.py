@@ -25,9 +25,10 @@ HEADER = """# CLI reference
 
 Generated from the `orbitrig` argument parser by `python docs/make_cli_reference.py` — do not
 edit by hand; `tests/test_docs.py` checks that this page matches the CLI. The guides explain
-the workflows: [acquisition](acquisition.md), [calibration](calibration.md),
-[diagnosis](diagnosis.md), [campaigns](campaigns.md), [emulator](emulator.md),
-[physics](physics.md), [sensors and drive](sensors-and-drive.md).
+the workflows: [record a test](how-to/acquire.md), [calibrate the encoder](how-to/calibrate.md),
+[diagnose a bearing](how-to/diagnose.md), [run a campaign](how-to/run-a-campaign.md),
+[emulate a rig](how-to/emulate-a-rig.md), [simulate the shaft](how-to/simulate-the-shaft.md),
+[configure the sensors and the drive](how-to/configure-sensors-and-drive.md).
 
 Common to every command: errors print one line, `orbitrig COMMAND: error: ...`, with exit
 status 2; `--json` prints one JSON object as the last line of the output.

@@ -1,5 +1,6 @@
-"""The operator documentation stays true to the code: the CLI reference is what the parser says,
-the rig-file reference covers every key of the schema, and links between pages resolve."""
+"""The documentation stays true to the code and to itself: the CLI reference is what the parser
+says, the rig-file reference covers every key of the schema, every relative link (and its
+#anchor) resolves, the index reaches every page, and no page points outside the repository."""
 
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ from orbitrig.fpga import rig as R
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 _LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
+#: documents outside the repository that no page may rely on
+_OUTSIDE = ("../shared", "/work/shared", "DESIGN.md")
 
 
 def _generator():
@@ -50,33 +53,61 @@ def test_cli_reference_covers_every_command_and_option():
                                           ("probe", R.Probe), ("capture", R.Capture),
                                           ("bearing", R.Bearing), ("drive", R.Drive)])
 def test_rig_file_reference_has_every_key(section, cls):
-    text = (DOCS / "rig-file.md").read_text(encoding="utf-8")
+    text = (DOCS / "reference" / "rig-file.md").read_text(encoding="utf-8")
     head = f"[[{section}]]" if section in ("sensor", "probe", "bearing") else f"[{section}]"
     start = text.index(f"## `{head}`")
     end = text.find("\n## ", start + 1)
     body = text[start:end if end > 0 else None]
     for f in dataclasses.fields(cls):
-        assert f"| `{f.name}` |" in body, f"docs/rig-file.md {head} misses '{f.name}'"
+        assert f"| `{f.name}` |" in body, f"docs/reference/rig-file.md {head} misses '{f.name}'"
 
 
 def _pages() -> list[Path]:
-    return sorted(DOCS.glob("*.md")) + [ROOT / "README.md"]
+    return sorted(DOCS.rglob("*.md")) + [ROOT / "README.md", ROOT / "bench" / "README.md"]
 
 
-@pytest.mark.parametrize("page", _pages(), ids=lambda p: p.name)
+def _name(page: Path) -> str:
+    return page.relative_to(ROOT).as_posix()
+
+
+def _anchors(page: Path) -> set[str]:
+    """GitHub's anchors of a page's headings: lower case, punctuation dropped, spaces → '-'."""
+    out, in_code = set(), False
+    for line in page.read_text(encoding="utf-8").splitlines():
+        if line.startswith("```"):
+            in_code = not in_code
+        elif not in_code and re.match(r"^#{1,6} ", line):
+            title = re.sub(r"[^\w\- ]", "", line.lstrip("#").strip().lower())
+            out.add(title.replace(" ", "-"))
+    return out
+
+
+@pytest.mark.parametrize("page", _pages(), ids=_name)
 def test_relative_links_resolve(page):
     for target in _LINK.findall(page.read_text(encoding="utf-8")):
-        if re.match(r"^[a-z]+:", target) or target.startswith("#"):
+        if re.match(r"^[a-z]+:", target):
             continue
-        path = (page.parent / target.split("#")[0]).resolve()
-        assert path.exists(), f"{page.name}: broken link {target}"
+        file, _, anchor = target.partition("#")
+        path = (page.parent / file).resolve() if file else page
+        assert path.exists(), f"{_name(page)}: broken link {target}"
+        if anchor and path.suffix == ".md":
+            assert anchor in _anchors(path), f"{_name(page)}: no heading for {target}"
+
+
+@pytest.mark.parametrize("page", _pages(), ids=_name)
+def test_no_page_relies_on_documents_outside_the_repository(page):
+    text = page.read_text(encoding="utf-8")
+    for name in _OUTSIDE:
+        assert name not in text, f"{_name(page)} mentions {name}"
 
 
 def test_index_links_every_page():
-    index = (DOCS / "index.md").read_text(encoding="utf-8")
-    linked = {t.split("#")[0] for t in _LINK.findall(index)}
-    for page in DOCS.glob("*.md"):
-        if page.name != "index.md":
-            assert page.name in linked, f"docs/index.md does not link {page.name}"
+    index = DOCS / "index.md"
+    linked = {(index.parent / t.split("#")[0]).resolve()
+              for t in _LINK.findall(index.read_text(encoding="utf-8"))
+              if not re.match(r"^[a-z]+:", t) and not t.startswith("#")}
+    for page in DOCS.rglob("*.md"):
+        if page != index:
+            assert page.resolve() in linked, f"docs/index.md does not link {_name(page)}"
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     assert "docs/index.md" in readme
