@@ -161,7 +161,7 @@ def main() -> None:
                         "(default 0: one file for the whole run)")
     p.add_argument("--host-fifo-words", type=int, default=1 << 22,
                    help="host-side DMA buffer (words; default 4 194 304 = 32 MiB, 1.8 s at "
-                        "20x: docs/acquisition.md advises a larger buffer at such rates)")
+                        "20x: docs/how-to/acquire.md advises a larger buffer at such rates)")
     p.add_argument("--dir", type=Path, default=None,
                    help="where the recordings go (default: a temporary folder)")
     args = p.parse_args()

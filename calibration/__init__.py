@@ -1,5 +1,5 @@
 """Encoder pole-signature estimation, calibration tables and edge-to-angle mapping (numerics on
-arrays, plus the calibration-table file format). docs/calibration.md is the engineer's guide.
+arrays, plus the calibration-table file format). docs/how-to/calibrate.md is the engineer's guide.
 
 Modules:
 

@@ -16,7 +16,7 @@ of another ring (or another sensor) correlates poorly and is refused (:class:`Ta
 After a gap, each contiguous run of edges is matched again ("re-synchronised"), so a miscounted
 gap cannot shift every later edge.
 
-Time: seconds since arm = (tick − start_tick) / clock_hz (docs/architecture.md "Time").
+Time: seconds since arm = (tick − start_tick) / clock_hz (docs/explanation/architecture.md "Time").
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ from orbitrig.calibration.errors import EstimationError
 from orbitrig.calibration.spectral import irfft_rows, rfft_rows
 
 #: a lag counts as a repeat of the per-edge pattern when its agreement is within this fraction
-#: of the best lag's (docs/calibration.md "Methods" gives the measured spread)
+#: of the best lag's (docs/explanation/calibration-method.md "Edges" gives the measured spread)
 PERIOD_TOLERANCE = 0.02
 #: orders of the expected revolution below which the period check never looks: the mean,
 #: order 1 and the speed fit's leftovers, none of which belong to the signature

@@ -214,7 +214,7 @@ def compare_with_truth(est: SignatureEstimate,
 
 
 def estimate_summary(est: SignatureEstimate) -> dict[str, Any]:
-    """What an engineer reads after a calibration (see docs/calibration.md): per sensor the
+    """What an engineer reads after a calibration (see docs/how-to/calibrate.md): per sensor the
     signature's size (rad), its uncertainty and the residuals before and after it; the run's
     speed range (rpm), duration (s), revolutions and iterations; the joint model's checks."""
     sens = {}

@@ -19,7 +19,7 @@ TWO_PI = 2.0 * math.pi
 def window_weights(x: np.ndarray, kind: str) -> np.ndarray:
     """Weights of the revolutions at relative positions ``x`` in [0, 1] of the recording:
     ``rect`` (equal) or ``hann`` (a taper: far lower leakage of lines away from integer orders,
-    at the price of √1.5 more broadband noise; docs/calibration.md "Choices")."""
+    at the price of √1.5 more broadband noise; docs/explanation/calibration-method.md "Choices")."""
     if kind == "rect":
         return np.ones_like(x)
     if kind == "hann":

@@ -4,7 +4,7 @@ Convention: the correction ``c[j]`` of table edge ``j`` is such that the true an
 is its nominal angle 2π j/N plus ``c[j]`` (rad). Its mean over a revolution is zero and so is
 its once-per-revolution (order 1) component: neither is observable without an external
 reference (order 1 is indistinguishable from shaft runout, the mean from the sensor's mounting
-angle), so both are left to the orbit (docs/calibration.md).
+angle), so both are left to the orbit (docs/explanation/calibration-method.md).
 
 Model. Sensor k's edge n (numbered with the missing ones, :mod:`orbitrig.calibration.sequence`)
 sits at the nominal angle α_n = 2π n/N; the shaft reaches its true angle at time t_n, so

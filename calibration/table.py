@@ -1,6 +1,6 @@
 """The calibration table: a versioned JSON file of per-sensor edge corrections.
 
-Format ``orbitrig-calibration``, version 1 (docs/calibration.md "Table format")::
+Format ``orbitrig-calibration``, version 1 (docs/reference/calibration-table.md)::
 
     {"format": "orbitrig-calibration", "version": 1,
      "created": "2025-01-01T00:00:00Z", "orbitrig_version": "0.1.0",

@@ -5,8 +5,8 @@ emulator builds the sensors from it, calibration needs the edge count, analysis 
 angles and bearing geometry) and ``fpga`` is the one package all of them may import.
 
 Sections: ``[encoder]``, ``[[sensor]]``, ``[[probe]]``, ``[capture]``, ``[[bearing]]``,
-``[drive]`` (see ``docs/rig-file.md``). Unknown or mistyped keys are errors that name the file,
-the section and the key. A scenario (``sim``) extends a rig with more sections and keys; it
+``[drive]`` (see ``docs/reference/rig-file.md``). Unknown or mistyped keys are errors that name the
+file, the section and the key. A scenario (``sim``) extends a rig with more sections and keys; it
 passes them in ``extra_keys`` so they are accepted and kept in :attr:`Rig.extra`.
 """
 

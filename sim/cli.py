@@ -3,8 +3,8 @@ scenario (``orbitrig.sim.physics``), written to HDF5.
 
 Registered in the ``orbitrig.commands`` entry-point group (host's CLI loads it without
 importing ``sim``). The scenario is read by ``orbitrig.sim.scenario``; its ``[physics]`` table
-holds the beam model's keys (``docs/physics.md``). The command always runs the beam model,
-whatever ``[motion].model`` says.
+holds the beam model's keys (``docs/reference/scenario-file.md``). The command always runs the beam
+model, whatever ``[motion].model`` says.
 
 Output file (``format = "orbitrig-motion"``, version 1, :mod:`orbitrig.sim.physics.motion_file`):
 datasets ``/t`` (s), ``/theta`` (rad), ``/x``, ``/y`` (m, encoder plane, sensors' frame),

@@ -32,7 +32,8 @@ import numpy as np
 
 from orbitrig.sim.errors import ModelError
 
-#: defaults (assumptions, no source gives them for the paper's ring; see docs/emulator.md)
+#: defaults (assumptions, no source gives them for the paper's ring; see
+#: docs/reference/scenario-file.md)
 DEFAULT_SIGNATURE_RMS_RAD = 3e-4      # ≈ 0.017°, 0.6 % of a 48-pole-pair pole pitch
 DEFAULT_DISTORTION_RAD = (1.5e-4, 0.5e-4)
 DEFAULT_ECCENTRICITY_M = 5e-6

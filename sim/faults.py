@@ -27,7 +27,8 @@ hook                                where it acts (and the faults it is meant fo
 ==================================  ==============================================================
 
 Every fault is deterministic (seeded) and independent of how the emulator cuts time into steps,
-so ``orbitrig.sim.emulator.generate_words`` gives the stream a host must record (docs/reliability.md).
+so ``orbitrig.sim.emulator.generate_words`` gives the stream a host must record
+(docs/explanation/reliability.md).
 """
 
 from __future__ import annotations
@@ -138,7 +139,7 @@ class SensorDropout(Fault):
     had (a lost supply or a loose connector); at the end the line takes the sensor's real level
     again (one edge if it differs), and edges continue as the shaft turned meanwhile. The core
     never sees the edges in between, so no sequence number jumps: the host finds the hole from
-    the edge timing (docs/reliability.md)."""
+    the edge timing (docs/how-to/recover-from-faults.md)."""
 
     kind: ClassVar[str] = "sensor_dropout"
     keys: ClassVar[dict[str, tuple[type, Any]]] = {

@@ -9,10 +9,11 @@ Two independent pieces, so each can be tested on its own:
   routine: poly 0x11D, start value 1), otherwise it starts blank in standby. Faults on demand:
   registers that ignore writes (``stuck``: a chip that does not verify), EEPROM bytes that ignore
   writes, an absent chip.
-- :class:`BridgeFirmware` — the bridge's end of the serial protocol of ``docs/icmq-bridge.md``,
-  written from that document independently of the host's implementation (a second reading of
-  the spec, as real bridge firmware would be). Faults on demand: NAK_FRAME answers, dropped
-  answers (timeouts), corrupt answer CRCs, line noise before answers, random faults.
+- :class:`BridgeFirmware` — the bridge's end of the serial protocol of
+  ``docs/reference/icmq-bridge.md``, written from that document independently of the host's
+  implementation (a second reading of the spec, as real bridge firmware would be). Faults on
+  demand: NAK_FRAME answers, dropped answers (timeouts), corrupt answer CRCs, line noise before
+  answers, random faults.
 
 The datasheet says a read of END (0x02 bit 7) "does not return the chip's state"; the model
 reads it as 0, so a host that compares that bit fails here as it could on a chip. Which bytes of

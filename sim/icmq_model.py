@@ -137,7 +137,7 @@ def pin_toggles(q_new: np.ndarray, q_prev: int, states_per_rev: int
 
 def edge_cycles(times_s: np.ndarray, clock_hz: float) -> np.ndarray:
     """Capture cycle at which a pin change at continuous time τ is seen by the first
-    synchroniser flop: ``ceil(τ·clock_hz)`` (docs/architecture.md "Time")."""
+    synchroniser flop: ``ceil(τ·clock_hz)`` (docs/explanation/architecture.md "Time")."""
     return np.ceil(np.asarray(times_s, dtype=np.float64) * float(clock_hz)).astype(np.int64)
 
 

@@ -1,4 +1,4 @@
-"""The figures and numbers of docs/paper-reproduction.md, from the results of the study.
+"""The figures and numbers of docs/explanation/paper-reproduction.md, from the results of the study.
 
     orbitrig campaign examples/paper-study/study.toml -o study-results
     orbitrig campaign examples/paper-study/study-noisy.toml -o study-noisy-results

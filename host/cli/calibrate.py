@@ -5,7 +5,7 @@ Prints, per sensor, the signature that was removed, its uncertainty and what is 
 angle after calibration (noise and the non-synchronous orbit); when the recording comes from the
 emulator (``/truth/signature``), also the error against the true signature (mean and
 once-per-revolution component removed: they are not observable). ``--json`` prints one JSON
-object (last line). docs/calibration.md explains the procedure and how to read the figures.
+object (last line). docs/how-to/calibrate.md explains the procedure and how to read the figures.
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def _warnings(est: SignatureEstimate) -> list[str]:
         w.append("the sensor layout cannot tell the direction of rotation; +1 assumed")
     if est.revolutions < 20:
         w.append(f"only {est.revolutions} complete revolutions: record at least 60 for "
-                 "micro-radian tables (docs/calibration.md)")
+                 "micro-radian tables (docs/how-to/calibrate.md)")
     return w
 
 

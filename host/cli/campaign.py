@@ -1,6 +1,7 @@
 """``orbitrig campaign MANIFEST.toml -o DIR``: run a study — every recording or emulated
 scenario of the manifest calibrated and diagnosed as a Dask task — into one results table
-(CSV/Parquet), figures as in the paper's Fig. 22–25 and an HTML report (docs/campaigns.md).
+(CSV/Parquet), figures as in the paper's Fig. 22–25 and an HTML report
+(docs/how-to/run-a-campaign.md).
 
 Items already finished (same content key) are skipped, so an interrupted or extended campaign
 picks up where it stopped; a failing item is reported and the others go on. The local cluster

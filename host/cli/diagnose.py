@@ -1,5 +1,5 @@
 """``orbitrig diagnose REC.h5``: bearing-fault indicators from a recording (paper §4.6–4.9;
-docs/diagnosis.md).
+docs/how-to/diagnose.md).
 
 The orbit from the angle sensors (and from the probes, when the recording has two or more) is
 taken to the angle domain, its revolution average removed, the fault order searched near the

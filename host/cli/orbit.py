@@ -1,5 +1,5 @@
 """``orbitrig orbit REC.h5``: the shaft orbit θ0(t), X(t), Y(t) reconstructed from the angle
-sensors (paper Eq. 17; docs/diagnosis.md).
+sensors (paper Eq. 17; docs/explanation/diagnosis-chain.md).
 
 ``--calibration CAL.json`` applies a calibration table (``orbitrig calibrate``); without it the
 encoder is calibrated from the recording itself (joint method) and the output says so;

@@ -6,7 +6,7 @@
   program  write a configuration file with the END sequence, verify, store in the EEPROM
 
 PORT is a serial device (/dev/ttyUSB0, COM3) or a pyserial URL; icmqsim://NAME is a simulated
-sensor (options in docs/icmq-bridge.md).
+sensor (options in docs/reference/icmq-bridge.md).
 """
 
 from __future__ import annotations

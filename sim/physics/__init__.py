@@ -1,7 +1,7 @@
 """Physics of the paper's test rig (Bruand et al. 2020, section 2.5, Fig. 5): a Timoshenko shaft
 on rolling bearings with a raceway defect, driven at a set speed; it gives the shaft motion.
 
-Model (details and the reasons for every assumption in ``docs/physics.md``):
+Model (details and the reasons for every assumption in ``docs/explanation/physics.md``):
 
 * shaft: :class:`orbitrig.sim.physics.beam.Beam` (10 nodes, 6 dofs per node, paper section 2.1);
 * bearings: every ``[[bearing]]`` of the rig at its ``position_m``; the ring that rotates

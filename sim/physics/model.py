@@ -147,7 +147,7 @@ def build_model(rig: Rig, speed_rpm: float, defect: dict[str, Any] | None = None
                 physics: dict[str, Any] | PhysicsParams | None = None, source: str = "<scenario>",
                 defect_profile: Callable[[np.ndarray], np.ndarray] | None = None) -> PhysicsModel:
     """Build the physics model from a rig, a set speed (rpm), a ``[defect]`` table (None or {}
-    for a healthy bearing) and a ``[physics]`` table (keys in ``docs/physics.md``).
+    for a healthy bearing) and a ``[physics]`` table (keys in ``docs/reference/scenario-file.md``).
 
     ``defect_profile`` (Python API) replaces the profile by any function f(u) -> depth (m) of the
     travel coordinate u ∈ [−a, a] (m). Errors name ``source`` and the key at fault."""

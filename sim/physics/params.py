@@ -1,6 +1,6 @@
 """The ``[physics]`` and ``[defect]`` keys of a scenario for the beam model (``[motion] model =
 "beam"``), with defaults and validation. Every error names the table and the key.
-``docs/physics.md`` is the reference for operators."""
+``docs/reference/scenario-file.md`` is the reference for operators."""
 
 from __future__ import annotations
 

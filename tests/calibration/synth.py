@@ -7,7 +7,7 @@ interpolation error (periodic in the pole pitch). Channel A toggles when the rea
 2π i/N + φ_k, so edge i sits at the true angle a_i solving a_i + e_k(a_i) = 2π i/N + φ_k: its
 correction c_i = a_i − (nominal) is exactly periodic in i, and the orbit only moves its time.
 Edge times are solved exactly (fixed point in a, Newton in t) and quantised to capture ticks
-with ceil(t·clock) as the capture core does (docs/architecture.md "Time").
+with ceil(t·clock) as the capture core does (docs/explanation/architecture.md "Time").
 """
 
 from __future__ import annotations

@@ -145,7 +145,7 @@ def test_another_pole_count(tmp, capsys):
         == 512
 
 
-# --- the physics model (Timoshenko shaft on Hertz bearings, docs/physics.md) ----------------
+# --- the physics model (Timoshenko shaft on Hertz bearings, docs/explanation/physics.md) ----------
 PHYSICS_DURATION = "3"
 
 
@@ -168,7 +168,8 @@ def physics(tmp) -> dict[str, Path]:
 #: bounds on the truth error of 3 s (10–25 revolutions) physics recordings; measured: healthy
 #: 3.3 µrad, 2.8 mm 10.5 µrad, 6 mm 3.9 µrad (the signature is ≈ 290 µrad). Defect harmonics
 #: that fall near whole orders (3 × 6.654 = 19.96) cannot be told from the signature over so
-#: few revolutions; at 60 revolutions the 2.8 mm error is 1.1 µrad (docs/calibration.md)
+#: few revolutions; at 60 revolutions the 2.8 mm error is 1.1 µrad
+#: (docs/explanation/calibration-method.md)
 PHYSICS_BOUND = {"healthy-200": 6e-6, "2.8mm-300": 20e-6, "6mm-500": 8e-6}
 
 

@@ -170,7 +170,7 @@ def test_bad_inputs_give_one_line_errors(recordings, tmp_path, capsys):
 
 
 
-# --- the physics model (examples/paper-study/bench.toml, docs/physics.md) -------------------
+# --- the physics model (examples/paper-study/bench.toml, docs/explanation/physics.md) -------------
 @pytest.fixture(scope="module")
 def beam_results(tmp_path_factory) -> dict[str, dict]:
     """4 s at 500 rpm, as the paper study's quick check: the 6 mm × 13 µm and 2.8 mm × 7.1 µm
@@ -208,8 +208,8 @@ def test_defect_axis_and_side_on_physics(beam_results):
         assert abs(r["truth"]["axis_error_deg"]) < 5.0
         assert abs(r["probes"]["axis_deg"] - r["axis_deg"]) < 2.0
     # the shaft carries the outer ring: losing support at the stationary inner ring's defect
-    # (+y) it moves away from it (docs/physics.md); the 6 mm defect's pulses (duty 0.51) are as
-    # long as its gaps, so its excursions have no side
+    # (+y) it moves away from it (docs/explanation/physics.md); the 6 mm defect's pulses (duty 0.51)
+    # are as long as its gaps, so its excursions have no side
     assert beam_results["2.8mm"]["truth"]["excursions"] == "away from"
     assert beam_results["2.8mm"]["excursions_sided"]
     assert beam_results["6mm"]["truth"]["excursions"] == "either way"

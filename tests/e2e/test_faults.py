@@ -1,7 +1,7 @@
 """Every injected fault through the operator's commands, checked against the emulator's truth.
 
-Each test writes a scenario with one ``[faults.*]`` table (docs/reliability.md), records it with
-``orbitrig acquire`` (emulated board, fast pacing unless pacing matters), and checks what the
+Each test writes a scenario with one ``[faults.*]`` table (docs/how-to/inject-faults.md), records it
+with ``orbitrig acquire`` (emulated board, fast pacing unless pacing matters), and checks what the
 operator sees: the events in ``/events`` (kind, tick range, counts equal to what the emulator
 really did: the faulty stream compared with the same scenario without the fault), the message,
 the exit status, and what ``orbitrig calibrate`` / ``orbit`` / ``diagnose`` do with the result.
