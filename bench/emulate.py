@@ -40,10 +40,10 @@ sys.path.insert(0, str(ROOT))
 from bench._common import parser, peak_rss_mb, report  # noqa: E402
 from orbitrig.fpga.model import AnalogInput, CaptureModel  # noqa: E402
 from orbitrig.fpga.registers import DMA_FIFO_NAME  # noqa: E402
+from orbitrig.sim import crossing_kernels as S  # noqa: E402
 from orbitrig.sim import emulation as EM  # noqa: E402
 from orbitrig.sim import kinematic as KM  # noqa: E402
 from orbitrig.sim import probes as PR  # noqa: E402
-from orbitrig.sim import sensor as S  # noqa: E402
 from orbitrig.sim.emulated_session import EmulatedSession  # noqa: E402
 from orbitrig.sim.scenario import Scenario  # noqa: E402
 

@@ -27,10 +27,11 @@ the latest instant already reported if that is later (what was sent is never rew
 
 Faults on demand: :meth:`SimulatedDrive.inject_fault` (any DBC fault code; ``persist=True`` keeps
 its cause until :meth:`clear_fault_cause`, so a FaultReset does not clear it),
-:meth:`stop_heartbeat` (the heartbeat stops, the rest goes on), :meth:`go_silent` (the node sends nothing but still
-listens, so a test can see the host's stop request arrive); ``command_timeout_s`` makes the drive
-fault by itself when commands stop coming. These calls act at once: when they return, every frame
-stamped before them has been sent and none stamped after them shows the old behaviour.
+:meth:`stop_heartbeat` (the heartbeat stops, the rest goes on), :meth:`go_silent` (the node sends
+nothing but still listens, so a test can see the host's stop request arrive);
+``command_timeout_s`` makes the drive fault by itself when commands stop coming. These calls act
+at once: when they return, every frame stamped before them has been sent and none stamped after
+them shows the old behaviour.
 """
 
 from __future__ import annotations
@@ -220,7 +221,8 @@ class SimulatedDrive:
             try:
                 self._bus = can.Bus(**self._bus_args)
             except (can.CanError, ValueError, OSError, TypeError) as exc:
-                raise DriveSimError(f"simulated drive: cannot open {self._bus_args} ({exc})") from None
+                raise DriveSimError(f"simulated drive: cannot open {self._bus_args} "
+                                    f"({exc})") from None
         with self._lock:
             self._t_grid = self._t_done = max(self.now(), self._t_done)
             self._k_fb, self._k_hb = 1, 0
@@ -376,7 +378,7 @@ class SimulatedDrive:
     def _on_command(self, msg: can.Message, t: float) -> None:
         try:
             d: Any = self._cmd.decode(bytes(msg.data), decode_choices=False)
-        except Exception:       # a malformed frame from another node is not ours to crash on
+        except Exception:  # noqa: BLE001 - a malformed frame from another node is not ours to crash on
             return
         rc = ReceivedCommand(t, float(d["SpeedSetpoint"]), float(d["Acceleration"]),
                              bool(d["Enable"]), bool(d["QuickStop"]), bool(d["FaultReset"]))

@@ -38,6 +38,8 @@ import numpy.typing as npt
 from orbitrig.fpga.board import WordArray
 from orbitrig.fpga.model import CaptureModel
 from orbitrig.fpga.rig import Rig
+from orbitrig.sim import crossing_kernels as CK
+from orbitrig.sim import hashed_noise as HN
 from orbitrig.sim import icmq_model as I
 from orbitrig.sim import sensor as S
 from orbitrig.sim.errors import EmulatorError
@@ -124,16 +126,16 @@ class Emulation:
         win.ensure(2)
         self._fresh_window: MotionWindow | None = win
         cols = win.view(win.k0, win.k0 + 2)
-        al, dal = S.material_angles(*cols, self.geo)
+        al, dal = CK.material_angles(*cols, self.geo)
         grid = self._grid(win.dt)
         out = []
         for r, s in enumerate(self.sensors):
-            c0 = S.count_at(0, 0.0, al[r], dal[r], win.dt, s.K, s.table_v, s.table_d,
-                            s.table_inv_h)
+            c0 = CK.count_at(0, 0.0, al[r], dal[r], win.dt, s.K, s.table_v, s.table_d,
+                             s.table_inv_h)
             if s.interpolator.mode == "tracking" and s.errors.noise_rad > 0:
                 n_sub = grid[r][0]
-                c0 += s.K * s.errors.noise_rad * S.hashed_normal(
-                    s.noise_seed, win.k0 * n_sub, S.normal_table())
+                c0 += s.K * s.errors.noise_rad * HN.hashed_normal(
+                    s.noise_seed, win.k0 * n_sub, HN.normal_table())
             out.append(int(math.floor(c0)))
         return out
 
@@ -207,7 +209,7 @@ class Emulation:
         g0, n_int = self.g_done, g_need - self.g_done
         self.window.ensure(g_need + 1)
         cols = self.window.view(g0, g_need)
-        al, dal = S.material_angles(*cols, self.geo)
+        al, dal = CK.material_angles(*cols, self.geo)
         jobs = [(r, run, al[r], dal[r], g0, n_int) for r, run in enumerate(self.runs)]
         if self._pool is not None:
             futs = [self._pool.submit(self._track_sensor, *j) for j in jobs]
@@ -243,22 +245,23 @@ class Emulation:
         q_before = int(run.state[0])
         if s.interpolator.mode == "tracking":
             n_sub = run.n_sub
-            nz = S.hashed_normals(run.noise_seed, g0 * n_sub, n_int * n_sub + 1, S.normal_table()) \
+            nz = HN.hashed_normals(run.noise_seed, g0 * n_sub, n_int * n_sub + 1,
+                                   HN.normal_table()) \
                 * s.errors.noise_rad if s.errors.noise_rad > 0 else np.zeros(n_int * n_sub + 1)
-            tt, qq, xx = S.track(g0, n_int, n_sub, self.dt, a_r, d_r, K, h2, s.table_v,
-                                 s.table_d, s.table_inv_h, s.s2max, nz, run.exact, run.state)
+            tt, qq, xx = CK.track(g0, n_int, n_sub, self.dt, a_r, d_r, K, h2, s.table_v,
+                                  s.table_d, s.table_inv_h, s.s2max, nz, run.exact, run.state)
             t_min = s.interpolator.min_transition_s
             if tt.size and not xx.all() and t_min > 0:
-                which = S.close_unsolved(tt, xx, t_min + MARGIN_S)
+                which = CK.close_unsolved(tt, xx, t_min + MARGIN_S)
                 if which.size:
-                    S.refine(tt, qq, q_before, g0, n_int, n_sub, self.dt, a_r, d_r, K, h2,
-                             s.table_v, s.table_d, s.table_inv_h, nz, which)
+                    CK.refine(tt, qq, q_before, g0, n_int, n_sub, self.dt, a_r, d_r, K, h2,
+                              s.table_v, s.table_d, s.table_inv_h, nz, which)
         else:
             ip = s.interpolator
-            tt, qq = S.track_sampled(g0, n_int, self.dt, a_r, d_r, K, h2, s.table_v, s.table_d,
-                                     s.table_inv_h, s.errors.noise_rad, run.noise_seed,
-                                     S.normal_table(), run.state, ip.sample_rate_hz,
-                                     s.sample_phase_s, ip.latency_s)
+            tt, qq = CK.track_sampled(g0, n_int, self.dt, a_r, d_r, K, h2, s.table_v,
+                                      s.table_d, s.table_inv_h, s.errors.noise_rad,
+                                      run.noise_seed, HN.normal_table(), run.state,
+                                      ip.sample_rate_hz, s.sample_phase_s, ip.latency_s)
         return q_before, tt, qq
 
     def _take_changes(self, until: int) -> list[IntArray]:

@@ -16,8 +16,8 @@ and therefore seen by every sensor:
   Fig. 17a;
 * **eccentricity**: the ring's magnetic centre is off the shaft axis by ``eccentricity_m`` in
   the ring direction ``eccentricity_deg``; it moves the ring relative to the sensors once per
-  revolution, which the sensor geometry (``orbitrig.sim.sensor``) turns into a once-per-revolution angle
-  error, different for each sensor.
+  revolution, which the sensor geometry (``orbitrig.sim.sensor``) turns into a once-per-revolution
+  angle error, different for each sensor.
 
 The first two form σ(α), the ring's **field-angle error**: a sensor reading material angle α
 sees the field of angle ``pole_pairs·(α + σ(α))``.

@@ -118,7 +118,8 @@ class HostStall(Fault):
     FIFO fills and drops events, reporting them with an overflow record."""
 
     kind: ClassVar[str] = "host_stall"
-    keys: ClassVar[dict[str, tuple[type, Any]]] = {"at_s": (float, None), "duration_s": (float, None)}
+    keys: ClassVar[dict[str, tuple[type, Any]]] = {"at_s": (float, None),
+                                                   "duration_s": (float, None)}
     at_s: float = 0.0
     duration_s: float = 0.0
 
@@ -298,10 +299,10 @@ class CounterPreload(Fault):
 @dataclass(frozen=True, eq=False)
 class ReadTimeout(Fault):
     """Once the host has read ``after_words`` words since arm, its next ``reads`` DMA FIFO
-    reads (of at least one word) time out with ``nifpga.status.FifoTimeoutError`` although the data is there
-    (a transfer that stalls in the driver); nothing is lost unless the host then falls behind.
-    Counted in words read, so the fault lands at the same place of the stream whatever the
-    pacing."""
+    reads (of at least one word) time out with ``nifpga.status.FifoTimeoutError`` although the
+    data is there (a transfer that stalls in the driver); nothing is lost unless the host then
+    falls behind. Counted in words read, so the fault lands at the same place of the stream
+    whatever the pacing."""
 
     kind: ClassVar[str] = "read_timeout"
     keys: ClassVar[dict[str, tuple[type, Any]]] = {"after_words": (int, None), "reads": (int, 1)}
@@ -380,9 +381,9 @@ class FirmwareMismatch(Fault):
 class CorruptWords(Fault):
     """Words ``first_word``, ``first_word + spacing``, … (``count`` of them; indices in the
     stream delivered since arm) are damaged on their way to the host: ``mode = "zero"``
-    replaces each by the all-zero word (invalid by the spec), ``"flip"`` flips one seeded bit of each (which may
-    still decode as a valid word with a wrong field: what the decoder's consistency checks are
-    for)."""
+    replaces each by the all-zero word (invalid by the spec), ``"flip"`` flips one seeded bit of
+    each (which may still decode as a valid word with a wrong field: what the decoder's
+    consistency checks are for)."""
 
     kind: ClassVar[str] = "corrupt_words"
     keys: ClassVar[dict[str, tuple[type, Any]]] = {

@@ -65,11 +65,13 @@ class Interpolator:
                              f"of sensing_periods {self.sensing_periods} (the iC-MQ factor "
                              "is a whole number of cycles per sine period)")
         if not 0 <= self.hysteresis_deg < 90:
-            raise ModelError(f"interpolator: hysteresis_deg must be 0..90, got {self.hysteresis_deg}")
+            raise ModelError(f"interpolator: hysteresis_deg must be 0..90, got "
+                             f"{self.hysteresis_deg}")
         if self.min_transition_s < 0 or self.latency_s < 0:
             raise ModelError("interpolator: min_transition_s and latency_s must be >= 0")
         if self.mode not in MODES:
-            raise ModelError(f"interpolator: mode must be one of {', '.join(MODES)}, got '{self.mode}'")
+            raise ModelError(f"interpolator: mode must be one of {', '.join(MODES)}, got "
+                             f"'{self.mode}'")
         if not self.sample_rate_hz > 0:
             raise ModelError("interpolator: sample_rate_hz must be > 0")
 
@@ -108,7 +110,8 @@ def min_distance(t_in: np.ndarray, last: float, t_min: float) -> tuple[np.ndarra
     return out, last
 
 
-def pin_levels(q: np.ndarray | int, states_per_rev: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def pin_levels(q: np.ndarray | int, states_per_rev: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Levels of A, B and Z (uint8) in quadrature states ``q``."""
     qq = np.asarray(q, dtype=np.int64)
     r = qq & 3

@@ -1,8 +1,9 @@
 """A fast, prescribed ("kinematic") shaft motion: speed profile with fluctuation, and an orbit made
 of a static offset, runout, an ellipse, random vibration and a defect-like pulse train.
 
-Everything is in the sensors' frame at the encoder plane (``orbitrig.sim.motion``). A feature fixed to the
-shaft at ring angle β points along ``β − θ0`` (the convention of Eq. 14, see ``orbitrig.sim.sensor``).
+Everything is in the sensors' frame at the encoder plane (``orbitrig.sim.motion``). A feature fixed
+to the shaft at ring angle β points along ``β − θ0`` (the convention of Eq. 14, see
+``orbitrig.sim.sensor``).
 
 * **speed**: piecewise-linear profile ω_p(t) (rad/s) plus a fluctuation
   ``ω_ref·Σ_i a sin(2π f_i t + φ_i)`` of four seeded sinusoids in ``fluctuation_band_hz`` whose
@@ -15,10 +16,10 @@ shaft at ring angle β points along ``β − θ0`` (the convention of Eq. 14, se
   ``vibration_rms_m`` per axis, sampled exactly) + the defect pulse train.
 * **defect pulse train**: a localised defect on a bearing ring displaces the shaft towards the
   defect each time a rolling element passes it (paper section 2.5, Fig. 21: a rectangular
-  shape): ``order`` pulses per revolution (``orbitrig.fpga.rig.Bearing.fault_order(ring)`` × (1 − slip)),
-  each lasting the ``duty`` fraction of the element spacing with smooth (C¹) entry and exit
-  ramps, in the defect direction (fixed, or turning with the shaft for a defect on the rotating
-  ring). Amplitude and duty come from the defect size by :func:`defect_pulse`.
+  shape): ``order`` pulses per revolution (``orbitrig.fpga.rig.Bearing.fault_order(ring)`` ×
+  (1 − slip)), each lasting the ``duty`` fraction of the element spacing with smooth (C¹) entry
+  and exit ramps, in the defect direction (fixed, or turning with the shaft for a defect on the
+  rotating ring). Amplitude and duty come from the defect size by :func:`defect_pulse`.
 """
 
 from __future__ import annotations
@@ -33,11 +34,11 @@ import scipy.linalg
 
 from orbitrig.fpga.rig import Bearing
 from orbitrig.sim.errors import ModelError
+from orbitrig.sim.hashed_noise import hashed_normal, normal_table
 from orbitrig.sim.motion import Motion
-from orbitrig.sim.sensor import hashed_normal, normal_table
 
 #: defaults of the kinematic orbit (assumptions sized on the paper: a healthy orbit of about
-#: 1 µm, Fig. 20; see docs/emulator.md)
+#: 1 µm, Fig. 20; see docs/reference/scenario-file.md)
 DEFAULT_DT_S = 1e-4
 DEFAULT_LOAD_SHARE = 0.05
 DEFAULT_EDGE = 0.15
@@ -256,7 +257,8 @@ def _oscillate(k0, n, state, A, L, seed, normals, buf, at):
 
 @dataclass
 class KinematicMotion:
-    """The kinematic :class:`orbitrig.sim.motion.MotionSource`: samples at k·dt_s, chunk by chunk."""
+    """The kinematic :class:`orbitrig.sim.motion.MotionSource`: samples at k·dt_s, chunk by
+    chunk."""
 
     params: KinematicParams
     fault_order: float | None = None

@@ -15,11 +15,13 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from orbitrig.sim import sensor as S
+from orbitrig.sim import hermite_kernels as H
 from orbitrig.sim.errors import EmulatorError
 from orbitrig.sim.motion import Motion, MotionSource
 
 FloatArray = npt.NDArray[np.float64]
+# θ0 (rad), ω (rad/s), X (m), vX (m/s), Y (m), vY (m/s)
+MotionColumns = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
 
 class MotionWindow:
@@ -97,13 +99,14 @@ class MotionWindow:
         order = [0, 1, 2, 3, 4, 5]
         self.cols = [np.concatenate((c, vals[o])) for c, o in zip(self.cols, order)]
 
-    def view(self, k_start: int, k_end: int) -> tuple[FloatArray, ...]:
-        """Contiguous arrays of samples [k_start, k_end] (inclusive)."""
+    def view(self, k_start: int, k_end: int) -> MotionColumns:
+        """Contiguous arrays of samples [k_start, k_end] (inclusive): θ0, ω, X, vX, Y, vY."""
         a, b = k_start - self.k0, k_end - self.k0 + 1
         if a < 0 or b > self.cols[0].size:
             raise EmulatorError(f"motion window: samples {k_start}..{k_end} are not held "
                                 f"({self.k0}..{self.usable_end - 1})")
-        return tuple(np.ascontiguousarray(c[a:b]) for c in self.cols)
+        th, om, x, vx, y, vy = (np.ascontiguousarray(c[a:b]) for c in self.cols)
+        return th, om, x, vx, y, vy
 
     def release(self, k: int) -> None:
         """Forget samples before index k."""
@@ -136,6 +139,6 @@ def motion_at_times(times: FloatArray, g0: int, dt: float, th: FloatArray, om: F
             i = th.size - 2
         if i < 0:
             i = 0
-        t0, _, x0, _, y0, _ = S.motion_at(i, u - i, th, om, x, vx, y, vy, dt)
+        t0, _, x0, _, y0, _ = H.motion_at(i, u - i, th, om, x, vx, y, vy, dt)
         a[k], b[k], c[k] = t0, x0, y0
     return a, b, c

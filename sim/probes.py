@@ -26,9 +26,11 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from orbitrig.sim.cpu_prefetch import prefetch
 from orbitrig.sim.errors import ModelError
+from orbitrig.sim.hashed_noise import mix64, normal_table
+from orbitrig.sim.hermite_kernels import U1, motion_value
 from orbitrig.sim.kinematic import ResonantNoise
-from orbitrig.sim.sensor import _U1, _mix, _prefetch, motion_value, normal_table
 
 DEFAULT_RUNOUT_M = (2e-6, 0.8e-6, 0.4e-6)
 DEFAULT_NOISE_M = 0.05e-6
@@ -205,9 +207,9 @@ def _codes_bank(cycles, clock, g0, dt, th, om, x, vx, y, vy, par, seeds, tables,
             cyc = cycles[np.uint64(k0 + kk)]
             for p in range(npr):
                 # the noise draw's table row: fetched now, read by the probe's pass below
-                z = _mix(hseeds[p] + np.uint64(cyc)) & mask
+                z = mix64(hseeds[p] + np.uint64(cyc)) & mask
                 bz[p, kk] = z
-                _prefetch(normals, z)
+                prefetch(normals, z)
             t = cyc * inv_clock
             u = t * inv_dt - g0
             i = int(u)
@@ -252,9 +254,9 @@ def _codes_bank(cycles, clock, g0, dt, th, om, x, vx, y, vy, par, seeds, tables,
                 w = a - j
                 ja = np.uint64(j)
                 v0 = tb[ja]
-                d += v0 + (tb[ja + _U1] - v0) * w
+                d += v0 + (tb[ja + U1] - v0) * w
                 ra = br[kk]
-                rb = ra + _U1
+                rb = ra + U1
                 d += b00[kk] * rp[ra] + b10[kk] * rv[ra] + b01[kk] * rp[rb] + b11[kk] * rv[rb]
                 if noise > 0:
                     d += noise * normals[zp[kk]]

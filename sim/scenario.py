@@ -1,7 +1,8 @@
 """Emulation scenarios: a rig file plus what the emulator needs to play it.
 
-A scenario (TOML) is a rig file (``orbitrig.fpga.rig``, validated by ``Rig.from_toml``) with extra keys in
-the rig's own sections and these extra sections (reference: ``docs/reference/scenario-file.md``):
+A scenario (TOML) is a rig file (``orbitrig.fpga.rig``, validated by ``Rig.from_toml``) with extra
+keys in the rig's own sections and these extra sections (reference:
+``docs/reference/scenario-file.md``):
 
 * ``[run]``: duration_s, speed_rpm or speed_profile = [[t_s, rpm], …], speed_fluctuation,
   fluctuation_band_hz, seed, truth_rate_hz;

@@ -1,6 +1,7 @@
 """The generation kernels' fast paths give exactly what their general paths give: the crossing
 tracker's n_sub = 1 specialisation and its restart when the output arrays must grow, the
-resonant noise buffer, and the probes' block passes (orbitrig.sim.sensor, orbitrig.sim.kinematic, orbitrig.sim.probes)."""
+resonant noise buffer, and the probes' block passes (orbitrig.sim.crossing_kernels,
+orbitrig.sim.kinematic, orbitrig.sim.probes)."""
 
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ from orbitrig.sim.encoder import Ring
 from orbitrig.sim.icmq_model import Interpolator
 from orbitrig.sim.kinematic import KinematicMotion, KinematicParams, ResonantNoise
 from orbitrig.sim.probes import ProbeBank, ProbeModel
-from orbitrig.sim.sensor import (AngleSensor, SensorErrors, _at_node, _walk_many, material_angles,
-                        track)
+from orbitrig.sim.crossing_kernels import _at_node, _walk_many, material_angles, track
+from orbitrig.sim.sensor import AngleSensor, SensorErrors
 
 CLOCK = 80e6
 
@@ -127,7 +128,7 @@ def test_probe_codes_across_block_boundaries() -> None:
 
 
 def test_close_unsolved_finds_the_placed_transitions_near_a_neighbour() -> None:
-    from orbitrig.sim.sensor import close_unsolved
+    from orbitrig.sim.crossing_kernels import close_unsolved
 
     rng = np.random.default_rng(6)
     for n in (0, 1, 2, 7, 300):

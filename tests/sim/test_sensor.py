@@ -1,6 +1,7 @@
 """Angle sensors and the iC-MQ interpolator: exact geometry (Eq. 10-11), the tabulated static
 error, exact crossing times, hysteresis, minimum transition distance, sampling mode, and the
-truth signature (orbitrig.sim.sensor, orbitrig.sim.icmq_model)."""
+truth signature (orbitrig.sim.sensor, orbitrig.sim.crossing_kernels,
+orbitrig.sim.icmq_model)."""
 
 from __future__ import annotations
 
@@ -9,11 +10,14 @@ import math
 import numpy as np
 import pytest
 
+from orbitrig.sim.crossing_kernels import material_angles, track, track_sampled
 from orbitrig.sim.emulation import Emulation
 from orbitrig.sim.encoder import Ring
-from orbitrig.sim.icmq_model import Interpolator, cancel_same_cycle, min_distance, pin_levels, pin_toggles
-from orbitrig.sim.sensor import (AngleSensor, SensorErrors, _hermite, material_angles, track,
-                        track_sampled, normal_table)
+from orbitrig.sim.hashed_noise import normal_table
+from orbitrig.sim.hermite_kernels import hermite
+from orbitrig.sim.icmq_model import (Interpolator, cancel_same_cycle, min_distance, pin_levels,
+                                     pin_toggles)
+from orbitrig.sim.sensor import AngleSensor, SensorErrors
 from tests.sim.test_scenario import QUIET, quiet_scenario
 
 W500 = 500 * math.pi / 30          # rad/s
@@ -112,7 +116,7 @@ def _residual(s: AngleSensor, al, dal, dt, nz, t, q, q0, h2):
     u = t / dt
     i = np.floor(u).astype(int)
     f = u - i
-    a = _hermite(al[i], al[i + 1], dal[i] * dt, dal[i + 1] * dt, f)[0]
+    a = hermite(al[i], al[i + 1], dal[i] * dt, dal[i + 1] * dt, f)[0]
     c = s.K * (a + s.static_error(a)[0] + nz[i] + (nz[i + 1] - nz[i]) * f)
     prev = np.concatenate(([q0], q[:-1]))
     level = np.where(q > prev, q + h2, q + 1 - h2)
@@ -142,7 +146,8 @@ def test_crossing_times_are_exact_on_the_continuous_reading() -> None:
     # placement without solving (B transitions when only A is captured) is within 10 ns
     tt1, qq1, xx1 = track(0, n, 1, dt, al[0], dal[0], s.K, s.h / 2, s.table_v, s.table_d,
                           s.table_inv_h, s.s2max, nz, 1, np.array([q0, 0]))
-    assert np.array_equal(qq1, qq) and np.all(xx1 == ((np.maximum(qq, np.r_[q0, qq[:-1]]) & 1) == 0))
+    assert np.array_equal(qq1, qq) and np.all(
+        xx1 == ((np.maximum(qq, np.r_[q0, qq[:-1]]) & 1) == 0))
     assert np.max(np.abs(tt1 - tt)) < 1e-8
 
 
