@@ -2,7 +2,7 @@
 average removed → fault order found → cage-synchronous average → PCA ellipse and spectral
 indicator; the same for the probe orbit, on the same angle grid, for comparison.
 
-Which signal feeds which figure (documented in docs/diagnosis.md):
+Which signal feeds which figure (documented in docs/explanation/diagnosis-chain.md):
 
 - the non-synchronous residual (orbit minus its revolution average) gives the fault order and
   the Welch PSD, hence the spectral indicator I (Fig. 23–25);
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy import fft as sfft
@@ -23,10 +24,13 @@ from orbitrig.analysis.errors import SignalError
 from orbitrig.analysis.indicators import (ENERGY_UNIT_M2, Ellipse, SpectralIndicator, pca_ellipse,
                                  spectral_indicator)
 from orbitrig.analysis.orbit import Orbit, resample_signal
-from orbitrig.analysis.order import (DETECT_RATIO, AngleGrid, FaultOrderEstimate, OrderSignal,
-                            OrderSpectrum, PeriodicAverage, _estimate_fault_order, _lowpass_dft,
-                            angle_grid, anti_alias_xy, cage_order, lowpass_orders, notch,
-                            order_psd, periodic_average, resample_on, synchronous_average)
+from orbitrig.analysis.angular_resampling import AngleGrid, OrderSignal, angle_grid, resample_on
+from orbitrig.analysis.fault_order import (DETECT_RATIO, FaultOrderEstimate, cage_order,
+                                           estimate_fault_order)
+from orbitrig.analysis.order_filters import anti_alias_xy, lowpass_dft, lowpass_orders, notch
+from orbitrig.analysis.order_spectrum import OrderSpectrum, order_psd
+from orbitrig.analysis.synchronous_average import (PeriodicAverage, periodic_average,
+                                                   synchronous_average)
 from orbitrig.analysis.probes import ProbeOrbit, find_resonances
 
 
@@ -42,7 +46,8 @@ class Settings:
     ``band_harmonics``: the defect component shown in plots is band-limited to
     (band_harmonics + ½)·f̂0; ``orbit_notch_hz``/``probe_notch_hz``: fixed resonance bands
     (Hz) removed before resampling (§4.7); ``probe_notch_hz="auto"`` finds the probes'
-    resonances by comparison with the angle sensors (:func:`orbitrig.analysis.probes.find_resonances`)."""
+    resonances by comparison with the angle sensors
+    (:func:`orbitrig.analysis.probes.find_resonances`)."""
 
     fault_order: float
     n_elements: int
@@ -92,8 +97,8 @@ class SourceResult:
                                             self.segment_revs)
         return self._cage_spectrum
 
-    def summary(self) -> dict:
-        """Plain figures (SI)."""
+    def summary(self) -> dict[str, Any]:
+        """The source's results as plain numbers (SI units; energies in m²)."""
         return {
             "semi_major_axis_m": self.ellipse.semi_major_axis_m,
             "semi_minor_axis_m": self.ellipse.semi_minor_axis_m,
@@ -125,8 +130,8 @@ class Diagnosis:
     fault_order_used: float = 0.0
     probe_notch_hz: tuple[tuple[float, float], ...] = ()
 
-    def summary(self) -> dict:
-        """The figures of ``orbitrig diagnose --json`` (SI units; energies in m²)."""
+    def summary(self) -> dict[str, Any]:
+        """What ``orbitrig diagnose --json`` prints (SI units; energies in m²)."""
         a = self.angle.summary()
         out = {
             "fault_order_theoretical": self.fault.theoretical,
@@ -193,8 +198,8 @@ def _source(label: str, grid: AngleGrid, t: np.ndarray, z: np.ndarray, settings:
                           k * (settings.fault_order + delta) > lo for lo, hi in skip_orders))
     # one DFT of the residual serves the fault-order spectrum and the defect's band limit
     dft = sfft.fft(resid)
-    own = _estimate_fault_order(resid, spr, settings.fault_order, settings.search_halfwidth,
-                                ks or settings.search_harmonics, settings.fault_method, 8, dft)
+    own = estimate_fault_order(resid, spr, settings.fault_order, settings.search_halfwidth,
+                               ks or settings.search_harmonics, settings.fault_method, 8, dft)
     if fault_order is not None:
         f0 = fault_order
     else:
@@ -203,7 +208,7 @@ def _source(label: str, grid: AngleGrid, t: np.ndarray, z: np.ndarray, settings:
         f0 = own.estimated if own.detected else settings.fault_order
     cage = periodic_average(resid, spr / cage_order(f0, settings.n_elements))
     spectrum = done[1] if done is not None else order_psd(resid, spr, settings.segment_revs)
-    defect = _lowpass_dft(dft, spr, (settings.band_harmonics + 0.5) * f0)
+    defect = lowpass_dft(dft, spr, (settings.band_harmonics + 0.5) * f0)
     res = SourceResult(
         label=label, order=osig, sync=sync, residual=resid, defect=defect, cage=cage,
         spectrum=spectrum,
@@ -223,7 +228,8 @@ def diagnose(orbit: Orbit, settings: Settings, probes: ProbeOrbit | None = None)
     sl = orbit.longest_valid()
     if sl.stop - sl.start < orbit.t.size:
         notes.append(f"edge gaps: using the longest valid stretch, "
-                     f"{orbit.t[sl.stop - 1] - orbit.t[sl.start]:.2f} s of {orbit.duration_s:.2f} s")
+                     f"{orbit.t[sl.stop - 1] - orbit.t[sl.start]:.2f} s of "
+                     f"{orbit.duration_s:.2f} s")
     spr = settings.samples_per_rev or default_samples_per_rev(orbit)
     t = orbit.t[sl]
     span = (float(t[0]), float(t[-1]))
@@ -253,8 +259,11 @@ def diagnose(orbit: Orbit, settings: Settings, probes: ProbeOrbit | None = None)
             if bands:
                 notes.append("probe resonance removed (found where the probes exceed the angle "
                              "sensors): " + ", ".join(f"{lo:.0f}-{hi:.0f} Hz" for lo, hi in bands))
+        elif isinstance(settings.probe_notch_hz, str):
+            raise SignalError(f"probe_notch_hz '{settings.probe_notch_hz}': use \"auto\" or a "
+                              "sequence of (low, high) bands in Hz")
         else:
-            bands = tuple(tuple(b) for b in settings.probe_notch_hz)
+            bands = tuple((lo, hi) for lo, hi in settings.probe_notch_hz)
         if bands:
             pz = limited.notch(fs, bands)
         skip = tuple((lo / speed[1], hi / speed[0]) for lo, hi in bands)
@@ -266,7 +275,7 @@ def diagnose(orbit: Orbit, settings: Settings, probes: ProbeOrbit | None = None)
         notes.append(f"defect axis {e.axis_deg:.1f}° (the defect lies on it); the larger "
                      f"excursions, towards {e.direction_deg:.0f}°, point towards the defect or "
                      "away from it depending on which ring carries it and which turns with the "
-                     "shaft (docs/diagnosis.md)")
+                     "shaft (docs/explanation/diagnosis-chain.md)")
     if not angle.fault.detected:
         notes.append(f"no fault peak stands out near order {settings.fault_order:.3f} "
                      f"(peak ratio {angle.fault.peak_ratio:.1f} < {DETECT_RATIO:g}): indicators "
@@ -277,7 +286,7 @@ def diagnose(orbit: Orbit, settings: Settings, probes: ProbeOrbit | None = None)
 
 
 def compare_with_truth(source: SourceResult, t: np.ndarray, x: np.ndarray, y: np.ndarray,
-                       max_order: float) -> dict:
+                       max_order: float) -> dict[str, Any]:
     """How well a source's non-synchronous orbit matches a known motion (emulated recordings).
 
     The truth (``t`` s, ``x``, ``y`` m) is taken at the same instants as the source's angle

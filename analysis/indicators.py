@@ -11,7 +11,7 @@ import numpy as np
 
 from orbitrig.analysis import kernels
 from orbitrig.analysis.errors import SignalError
-from orbitrig.analysis.order import OrderSpectrum
+from orbitrig.analysis.order_spectrum import OrderSpectrum
 
 #: energies enter the spectral indicator in this unit (m²): 1 µm². The paper does not state its
 #: unit; log(1 + S) only discriminates when S is O(1), which µm² gives for micrometre orbits.
@@ -34,7 +34,8 @@ class Ellipse:
     which the orbit makes its larger excursions (the sign of the projection's skewness, which is
     ``skewness`` ≥ 0): a defect's pulses move the shaft one way along the axis, towards the
     defect or away from it depending on which ring carries the defect and which ring the shaft
-    carries (docs/diagnosis.md); below :data:`SIDED_SKEWNESS` that half is a coin toss."""
+    carries (docs/explanation/diagnosis-chain.md); below :data:`SIDED_SKEWNESS` that half is a
+    coin toss."""
 
     lambda_max: float
     lambda_min: float
@@ -74,7 +75,8 @@ def pca_ellipse(x: np.ndarray, y: np.ndarray) -> Ellipse:
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     if x.shape != y.shape or x.size < 3:
-        raise SignalError(f"PCA needs matching x and y with >= 3 points, got {x.shape} and {y.shape}")
+        raise SignalError(f"PCA needs matching x and y with >= 3 points, got {x.shape} and "
+                          f"{y.shape}")
     # one compiled pass for the covariance, one for the projection's moments (strided views,
     # e.g. the parts of a complex orbit, need no copies)
     x, y = x.reshape(-1), y.reshape(-1)

@@ -77,7 +77,7 @@ def mean_power(spec: np.ndarray, scale: float, out: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def add_line(out: np.ndarray, first, last, num: int, den: int) -> None:
+def add_line(out: np.ndarray, first: complex, last: complex, num: int, den: int) -> None:
     """out[j] += first + (last − first)·(j·num/den): the line through the end samples put
     back at the output's instants (num/den: output step over input span, in input samples)."""
     d = last - first

@@ -38,6 +38,8 @@ from orbitrig.analysis import kernels
 from orbitrig.analysis.errors import IllConditionedLayoutWarning, LayoutError, SignalError
 from orbitrig.analysis.splines import UniformSpline, not_a_knot
 
+#: sensor angles θ_k (rad): a sequence or an array
+AnglesRad = Sequence[float] | np.ndarray
 #: condition number of P above which the layout is reported as ill-conditioned (the 120° layout
 #: has √2; three sensors within ~70° of each other exceed 10, i.e. ≥ 7× the ideal noise gain)
 CONDITION_WARN = 10.0
@@ -45,18 +47,18 @@ CONDITION_WARN = 10.0
 GAP_FACTOR = 4.0
 
 
-def position_matrix(sensor_angles_rad: Sequence[float]) -> np.ndarray:
+def position_matrix(sensor_angles_rad: AnglesRad) -> np.ndarray:
     """P of Eq. 15: one row [1, sin θ_k, −cos θ_k] per sensor (θ_k in rad), shape (K, 3)."""
     th = np.asarray(sensor_angles_rad, dtype=float)
     return np.column_stack([np.ones_like(th), np.sin(th), -np.cos(th)])
 
 
-def layout_condition(sensor_angles_rad: Sequence[float]) -> float:
+def layout_condition(sensor_angles_rad: AnglesRad) -> float:
     """2-norm condition number of P (dimensionless; √2 for three sensors 120° apart)."""
     return float(np.linalg.cond(position_matrix(sensor_angles_rad)))
 
 
-def check_layout(sensor_angles_rad: Sequence[float], names: Sequence[str] | None = None,
+def check_layout(sensor_angles_rad: AnglesRad, names: Sequence[str] | None = None,
                  warn: bool = True) -> float:
     """Validate a sensor layout and return its condition number.
 
@@ -85,7 +87,7 @@ def check_layout(sensor_angles_rad: Sequence[float], names: Sequence[str] | None
 
 # -- forward model (Eq. 11 / Eq. 14) -----------------------------------------------------------
 def exact_readings(theta0: np.ndarray, x: np.ndarray, y: np.ndarray,
-                   sensor_angles_rad: Sequence[float], radius_m: float) -> np.ndarray:
+                   sensor_angles_rad: AnglesRad, radius_m: float) -> np.ndarray:
     """m_k(t) = θ0 + θ_k − arctan(ỹ/(R − x̃)) (Eq. 11, 14) for every sensor: shape (K, N), rad.
 
     ``theta0`` (rad), ``x``, ``y`` (m) are the shaft rotation and centre; R in m."""
@@ -95,11 +97,13 @@ def exact_readings(theta0: np.ndarray, x: np.ndarray, y: np.ndarray,
     y = np.asarray(y, dtype=float)[None, :]
     along = x * c + y * s
     across = y * c - x * s
-    return np.asarray(theta0, dtype=float)[None, :] + th - np.arctan2(across, radius_m - along)
+    readings: np.ndarray = np.asarray(theta0, dtype=float)[None, :] + th - np.arctan2(
+        across, radius_m - along)
+    return readings
 
 
 def linear_readings(theta0: np.ndarray, x: np.ndarray, y: np.ndarray,
-                    sensor_angles_rad: Sequence[float], radius_m: float) -> np.ndarray:
+                    sensor_angles_rad: AnglesRad, radius_m: float) -> np.ndarray:
     """m_k − θ_k under the small-displacement model (Eq. 12, 15): P·V, shape (K, N), rad."""
     v = np.vstack([np.asarray(theta0, float), np.asarray(x, float) / radius_m,
                    np.asarray(y, float) / radius_m])
@@ -109,11 +113,12 @@ def linear_readings(theta0: np.ndarray, x: np.ndarray, y: np.ndarray,
 def _small_matmul(m: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(r × K) @ (K × N) for a handful of rows: einsum, not BLAS (a threaded BLAS call on a
     3 × N product costs milliseconds on a busy machine for microseconds of work)."""
-    return np.einsum("ik,kn->in", m, b)
+    product: np.ndarray = np.einsum("ik,kn->in", m, b)
+    return product
 
 
 # -- inversions ----------------------------------------------------------------------------------
-def solve_linear(readings: np.ndarray, sensor_angles_rad: Sequence[float],
+def solve_linear(readings: np.ndarray, sensor_angles_rad: AnglesRad,
                  radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """V = P⁻¹(M − Θ) (Eq. 17), least squares when K > 3.
 
@@ -128,7 +133,7 @@ def solve_linear(readings: np.ndarray, sensor_angles_rad: Sequence[float],
     return v[0], v[1] * radius_m, v[2] * radius_m
 
 
-def solve_exact(readings: np.ndarray, sensor_angles_rad: Sequence[float], radius_m: float,
+def solve_exact(readings: np.ndarray, sensor_angles_rad: AnglesRad, radius_m: float,
                 tol_rad: float = 1e-14, max_iter: int = 20) -> tuple[np.ndarray, np.ndarray,
                                                                        np.ndarray, int]:
     """Solve Eq. 11/14 exactly for (θ0, X, Y) per sample: Gauss–Newton from the linear solution.
@@ -142,7 +147,8 @@ def solve_exact(readings: np.ndarray, sensor_angles_rad: Sequence[float], radius
     c, s = np.cos(th)[None, :], np.sin(th)[None, :]
     r = radius_m
     it = 0
-    for it in range(1, max_iter + 1):
+    while it < max_iter:
+        it += 1
         along = x[:, None] * c + y[:, None] * s          # (N, K)
         across = y[:, None] * c - x[:, None] * s
         gap = r - along
@@ -215,16 +221,20 @@ def resample_signal(t: np.ndarray, values: np.ndarray, t_new: np.ndarray,
             return uniform_cubic(values, (np.asarray(t_new, dtype=float) - t[0]) / dt)
         v = np.asarray(values)
         if v.ndim == 1 and np.iscomplexobj(v):
-            return not_a_knot(t, v.real, t_new) + 1j * not_a_knot(t, v.imag, t_new)
+            both: np.ndarray = not_a_knot(t, v.real, t_new) + 1j * not_a_knot(t, v.imag, t_new)
+            return both
         if v.ndim == 1:
             return not_a_knot(t, v, t_new)
-        return CubicSpline(t, values, axis=0)(t_new)
+        cubic: np.ndarray = CubicSpline(t, values, axis=0)(t_new)
+        return cubic
     if method == "pchip":
-        return PchipInterpolator(t, values, axis=0)(t_new)
+        pchip: np.ndarray = PchipInterpolator(t, values, axis=0)(t_new)
+        return pchip
     if method == "linear":
         v = np.asarray(values)
         if v.ndim == 1:
-            return np.interp(t_new, t, v)
+            linear: np.ndarray = np.interp(t_new, t, v)
+            return linear
         return np.column_stack([np.interp(t_new, t, v[:, j]) for j in range(v.shape[1])])
     raise SignalError(f"unknown interpolation method '{method}' (cubic, pchip or linear)")
 
@@ -290,7 +300,7 @@ def longest_run(mask: np.ndarray) -> slice:
 
 
 def reconstruct(times: Sequence[np.ndarray], angles: Sequence[np.ndarray],
-                sensor_angles_rad: Sequence[float], radius_m: float,
+                sensor_angles_rad: AnglesRad, radius_m: float,
                 names: Sequence[str] | None = None, rate_hz: float | None = None,
                 exact: bool = False, centre_m: tuple[float, float] = (0.0, 0.0),
                 method: str = "cubic") -> Orbit:

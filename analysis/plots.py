@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import math
+from typing import Any
 from collections.abc import Sequence
 
 import matplotlib
@@ -39,7 +40,7 @@ def _sources(d: Diagnosis) -> list[SourceResult]:
     return [d.angle] + ([d.probes] if d.probes is not None else [])
 
 
-def _equal_limits(ax, *zs: np.ndarray) -> None:
+def _equal_limits(ax: Any, *zs: np.ndarray) -> None:
     r = max(float(np.max(np.abs(z))) for z in zs) * UM * 1.15 or 1.0
     ax.set_xlim(-r, r)
     ax.set_ylim(-r, r)
@@ -173,7 +174,8 @@ def harmonics_figure(runs: Sequence[tuple[str, Diagnosis]], title: str = "") -> 
             src = srcs[j]
             label = src.label
             ks = [k for k, _, _ in src.indicator.harmonics]
-            e = [(sp + sm) / 2 / src.indicator.energy_unit_m2 for _, sp, sm in src.indicator.harmonics]
+            unit = src.indicator.energy_unit_m2
+            e = [(sp + sm) / 2 / unit for _, sp, sm in src.indicator.harmonics]
             ax.bar(np.array(ks) + (i - (len(runs) - 1) / 2) * width, np.maximum(e, 1e-12),
                    width=width, label=name)
         ax.set_yscale("log")

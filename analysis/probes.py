@@ -19,7 +19,7 @@ from scipy.ndimage import median_filter
 
 from orbitrig.analysis import kernels
 from orbitrig.analysis.errors import LayoutError, SignalError
-from orbitrig.analysis.order import OrderSpectrum
+from orbitrig.analysis.order_spectrum import OrderSpectrum
 
 
 @dataclass
@@ -40,7 +40,8 @@ class ProbeOrbit:
 
 def codes_to_metres(codes: np.ndarray, metres_per_code: float) -> np.ndarray:
     """ADC codes (two's complement integers) to displacement (m)."""
-    return np.asarray(codes, dtype=float) * float(metres_per_code)
+    metres: np.ndarray = np.asarray(codes, dtype=float) * float(metres_per_code)
+    return metres
 
 
 def probe_orbit(times: Sequence[np.ndarray], codes: Sequence[np.ndarray],

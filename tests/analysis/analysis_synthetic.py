@@ -127,7 +127,8 @@ def _reading(motion: SynthMotion, rig: SynthRig, k: int, t: np.ndarray) -> np.nd
 
 
 def probe_codes(motion: SynthMotion, angles_deg: tuple[float, ...], duration_s: float,
-                rate_hz: float = 50e3, start_s: float = 0.0, metres_per_code: float = 10 / 32768 * 2.5e-4,
+                rate_hz: float = 50e3, start_s: float = 0.0,
+                metres_per_code: float = 10 / 32768 * 2.5e-4,
                 pattern_m: float = 3e-6, resonance_hz: float | None = None,
                 resonance_m: float = 0.0, noise_m: float = 0.0,
                 seed: int = 9) -> tuple[list[np.ndarray], list[np.ndarray]]:

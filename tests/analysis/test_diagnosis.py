@@ -15,7 +15,8 @@ MPC = 10 / 32768 * 2.5e-4
 DURATION = 6.0
 
 
-def _run(motion, rig=SynthRig(), probes=False, **settings):
+def _run(motion, rig=None, probes=False, **settings):
+    rig = SynthRig() if rig is None else rig
     times, angles = edges(motion, rig, DURATION)
     orbit = reconstruct(times, angles, rig.angles_rad, rig.radius_m)
     po = None

@@ -9,7 +9,7 @@ import pytest
 
 from orbitrig.analysis.errors import LayoutError, SignalError
 from orbitrig.analysis.indicators import pca_ellipse, spectral_indicator
-from orbitrig.analysis.order import order_psd
+from orbitrig.analysis.order_spectrum import order_psd
 from orbitrig.analysis.probes import codes_to_metres, probe_orbit
 
 
@@ -84,7 +84,7 @@ def test_probe_orbit_recovers_xy_for_any_two_axes():
 
 
 def test_find_resonances_flags_probe_only_humps():
-    from orbitrig.analysis.order import OrderSpectrum
+    from orbitrig.analysis.order_spectrum import OrderSpectrum
     from orbitrig.analysis.probes import find_resonances
 
     orders = np.arange(-200, 200, 1 / 16)
@@ -96,8 +96,8 @@ def test_find_resonances_flags_probe_only_humps():
         angle[sel] = probe[sel] = 1e-14
     hump = 1e-15 / (1 + ((np.abs(orders) - 50.4) / 1.7) ** 2)   # 420 Hz at 8.33 rev/s, Q 15
     probe = probe + hump
-    bands = find_resonances(OrderSpectrum(orders, probe, 16, 5), OrderSpectrum(orders, angle, 16, 5),
-                            (8.2, 8.4))
+    bands = find_resonances(OrderSpectrum(orders, probe, 16, 5),
+                            OrderSpectrum(orders, angle, 16, 5), (8.2, 8.4))
     assert len(bands) == 1
     lo, hi = bands[0]
     # ±5.6 half-widths (−15 dB below the peak), then the speed range and ±3 %
@@ -112,7 +112,7 @@ def test_find_resonances_among_strong_shared_lines():
     what the angle sensors show; between them the probes' own floor is 25× the angle sensors'.
     A baseline taken from the probe/angle ratio sits on the lines and makes every stretch of
     probe floor near the hump look resonant; the band must stay the mount resonance's."""
-    from orbitrig.analysis.order import OrderSpectrum
+    from orbitrig.analysis.order_spectrum import OrderSpectrum
     from orbitrig.analysis.probes import find_resonances
 
     orders = np.arange(-200, 200, 1 / 16)
@@ -123,8 +123,8 @@ def test_find_resonances_among_strong_shared_lines():
     angle = 2e-17 * rng.exponential(size=a.size) + lines
     probe = (5e-16 * rng.exponential(size=a.size) + 0.5 * lines
              + 1e-13 / (1 + ((a - 50.4) / 1.7) ** 2) * rng.exponential(size=a.size))
-    bands = find_resonances(OrderSpectrum(orders, probe, 16, 1), OrderSpectrum(orders, angle, 16, 1),
-                            (8.2, 8.4))
+    bands = find_resonances(OrderSpectrum(orders, probe, 16, 1),
+                            OrderSpectrum(orders, angle, 16, 1), (8.2, 8.4))
     assert len(bands) == 1
     lo, hi = bands[0]
     # 420 Hz, Q 15: ±3 half-widths is 378–462 Hz, then the speed range and ±3 %

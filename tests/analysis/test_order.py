@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 
 from orbitrig.analysis.errors import FaultOrderError, SignalError
-from orbitrig.analysis.order import (angular_resample, cage_order, estimate_fault_order, lowpass_orders,
-                            notch, order_psd, periodic_average, synchronous_average)
+from orbitrig.analysis.angular_resampling import angular_resample
+from orbitrig.analysis.fault_order import cage_order, estimate_fault_order
+from orbitrig.analysis.order_filters import lowpass_orders, notch
+from orbitrig.analysis.order_spectrum import order_psd
+from orbitrig.analysis.synchronous_average import periodic_average, synchronous_average
 
 SPR = 512
 
@@ -155,7 +158,7 @@ def test_lowpass_orders_is_an_ideal_band_limit():
 
 
 def test_anti_alias_keeps_the_band_and_removes_what_would_fold():
-    from orbitrig.analysis.order import anti_alias
+    from orbitrig.analysis.order_filters import anti_alias
 
     fs = 50e3
     t = 0.3 + np.arange(100_000) / fs

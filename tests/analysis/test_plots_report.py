@@ -12,8 +12,15 @@ from orbitrig.analysis import plots
 from orbitrig.analysis.diagnosis import Settings, diagnose
 from orbitrig.analysis.orbit import reconstruct
 from orbitrig.analysis.probes import probe_orbit
-from orbitrig.host.report import (Image, Section, comparison_images, diagnosis_images, figures_table,
-                         render_html, write_report)
+from orbitrig.host.report import (
+    Image,
+    Section,
+    comparison_images,
+    diagnosis_images,
+    figures_table,
+    render_html,
+    write_report,
+)
 from tests.analysis.analysis_synthetic import SynthMotion, SynthRig, edges, probe_codes
 
 PNG = b"\x89PNG\r\n\x1a\n"

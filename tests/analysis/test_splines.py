@@ -11,7 +11,9 @@ from scipy.ndimage import map_coordinates, spline_filter1d
 
 from orbitrig.analysis.indicators import pca_ellipse
 from orbitrig.analysis.orbit import resample_signal, uniform_cubic
-from orbitrig.analysis.order import _invert, anti_alias, anti_alias_xy, lowpass_orders, notch, order_psd
+from orbitrig.analysis.angular_resampling import _invert
+from orbitrig.analysis.order_filters import anti_alias, anti_alias_xy, lowpass_orders, notch
+from orbitrig.analysis.order_spectrum import order_psd
 from orbitrig.analysis.splines import END_PAD, UniformSpline, not_a_knot
 
 RNG = np.random.default_rng(7)
@@ -123,7 +125,8 @@ def _fft_filter_reference(v, fs, gain, keep=None):
 
 
 def _taper(x):
-    return np.where(x <= 0, 0.0, np.where(x >= 1, 1.0, 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0, 1))))
+    inner = 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0, 1))
+    return np.where(x <= 0, 0.0, np.where(x >= 1, 1.0, inner))
 
 
 @pytest.mark.parametrize("n", [30011, 30000, 30001])
@@ -194,7 +197,7 @@ def test_pca_ellipse_equals_the_numpy_formulation():
 
 @pytest.mark.parametrize("omp", [None, "1"])
 def test_long_anti_alias_joins_the_half_transforms_to_the_full_one(monkeypatch, omp):
-    from orbitrig.analysis.order import SPLIT_FFT_MIN, _split_fft
+    from orbitrig.analysis.order_filters import SPLIT_FFT_MIN, _split_fft
     n = SPLIT_FFT_MIN + 2
     if omp is None:
         monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
@@ -237,7 +240,7 @@ def test_probe_orbit_equals_the_least_squares_formulation():
 def test_fault_order_spectrum_equals_its_direct_formulation(pad, complex_):
     from scipy import fft as sfft
 
-    from orbitrig.analysis.order import _spectrum
+    from orbitrig.analysis.fault_order import _spectrum
     n, spr, max_order = 64 * 61, 64, 9.5
     v = RNG.standard_normal(n) + (1j * RNG.standard_normal(n) if complex_ else 0) + 0.3
     f, p = _spectrum(v, spr, pad, max_order)
