@@ -211,7 +211,7 @@ def acquire(board: BoardSession, output: str | Path, *, rig: Rig | None = None,
         reason = "interrupted"
         reader.abort.set()
         _disarm(board)
-    except BaseException as exc:
+    except BaseException as exc:  # noqa: BLE001 - recorded in the file, re-raised below
         reader.abort.set()
         _disarm(board)
         error = exc if isinstance(exc, HostError) else AcquisitionError(
@@ -337,12 +337,13 @@ def _finish(board: BoardSession, fifo: Any, rec: StreamRecorder, writer: Recordi
     wall_s = time.monotonic() - wall0
     summary = AcquisitionSummary(
         path=str(writer.path), resource=board.resource, stop_reason=reason,
-        duration_s=rec.secs(rec.last_tick), wall_s=wall_s, words=rec.words, invalid_words=rec.invalid,
+        duration_s=rec.secs(rec.last_tick), wall_s=wall_s, words=rec.words,
+        invalid_words=rec.invalid,
         edges=dict(rec.edges), analog=dict(rec.samples), overflow_events=rec.overflows,
         dropped_events=rec.dropped, events=dict(rec.events),
         words_per_s=rec.words / wall_s if wall_s > 0 else 0.0, host_fifo_depth=rec.depth,
         max_fifo_fill=rec.max_fill, error=msg or None)
-    final = {"duration_s": rec.secs(rec.last_tick), "invalid_words": rec.invalid,
+    final: dict[str, Any] = {"duration_s": rec.secs(rec.last_tick), "invalid_words": rec.invalid,
              "overflow_events": rec.overflows, "dropped_events": rec.dropped}
     if msg:
         final["error"] = msg

@@ -1,11 +1,12 @@
 """Campaigns: a matrix of recordings (e.g. bearings × speeds × repeats), each item emulated if
 it is a scenario, calibrated and diagnosed as one Dask task; results in one table, figures and
-an HTML report (docs/campaigns.md).
+an HTML report (docs/how-to/run-a-campaign.md).
 
 Orchestration only: the numerical work is done by ``calibration`` and ``analysis`` through the
-same functions as ``orbitrig diagnose`` (:mod:`orbitrig.host.campaign_task`), emulation goes through the
-host path (resource ``sim:<scenario>``, fast pacing), the manifest is parsed by
-:mod:`orbitrig.host.campaign_manifest` and the figures are drawn by :mod:`orbitrig.host.campaign_report`.
+same functions as ``orbitrig diagnose`` (:mod:`orbitrig.host.campaign_task`), emulation goes
+through the host path (resource ``sim:<scenario>``, fast pacing), the manifest is parsed by
+:mod:`orbitrig.host.campaign_manifest` and the figures are drawn by
+:mod:`orbitrig.host.campaign_report`.
 
 The output folder holds ``scenarios/<id>.toml`` (what each emulated item ran), ``recordings/``,
 ``calibration/`` (reference tables), ``items/<key>.json`` (one result row per finished item,
@@ -23,6 +24,7 @@ output folder at the same paths.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import logging
 import os
@@ -179,12 +181,9 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     if n < 1:
         raise CampaignError(f"--workers {workers}: give 1 or more")
     address = None if dashboard is None else f"{LOOPBACK}:{int(dashboard)}"
-    if address is not None:
-        try:
-            import bokeh  # noqa: F401  (the dashboard needs it)
-        except ImportError:
-            raise CampaignError("--dashboard: the Dask dashboard needs bokeh "
-                                "(pip install 'bokeh>=3.1')") from None
+    if address is not None and importlib.util.find_spec("bokeh") is None:
+        raise CampaignError("--dashboard: the Dask dashboard needs bokeh "
+                            "(pip install 'bokeh>=3.1')")
     # without the dashboard the scheduler still serves /health and /metrics over HTTP: on a
     # free loopback port, so that several clusters on one machine do not compete for 8787
     sched = {} if address is not None else {"dashboard_address": f"{LOOPBACK}:0"}

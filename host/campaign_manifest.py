@@ -1,5 +1,5 @@
 """Campaign manifests (TOML): which recordings to analyse, or which scenarios to emulate first,
-with their labels and per-item parameter overrides (docs/campaigns.md).
+with their labels and per-item parameter overrides (docs/reference/campaign-manifest.md).
 
 A manifest has a ``[campaign]`` table (name, calibration, default capture duration, outputs),
 an optional ``[diagnosis]`` table (the options of ``orbitrig diagnose``), an optional
@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from orbitrig.common import file_sha256
 from orbitrig.host.errors import ManifestError
 
 #: bumped when the meaning of a stored result changes (old results are then recomputed)
@@ -243,11 +244,11 @@ class Manifest:
 
 CAMPAIGN_KEYS = {"name", "title", "calibration", "duration_s", "outputs", "keep_recordings",
                  "id", "pace", "description"}
-DIAGNOSIS_KEYS = {"bearing": str, "ring": str, "fault_order": float, "search_halfwidth": float,
-                  "fault_method": (str, int), "harmonics": str, "samples_per_rev": int,
-                  "segment_revs": float, "probe_notch": list, "orbit_notch": list,
-                  "no_probes": bool, "exact": bool, "interpolation": str, "rate": float,
-                  "ignore_serial": bool}
+DIAGNOSIS_KEYS: dict[str, type | tuple[type, ...]] = {
+    "bearing": str, "ring": str, "fault_order": float, "search_halfwidth": float,
+    "fault_method": (str, int), "harmonics": str, "samples_per_rev": int, "segment_revs": float,
+    "probe_notch": list, "orbit_notch": list, "no_probes": bool, "exact": bool,
+    "interpolation": str, "rate": float, "ignore_serial": bool}
 REPORT_KEYS = {"x", "series", "title", "x_unit"}
 ITEM_KEYS = {"id", "recording", "scenario", "labels", "set", "unset", "duration_s"}
 MATRIX_KEYS = {"scenario", "labels", "set", "unset", "axis", "duration_s"}
@@ -408,7 +409,8 @@ def load_manifest(path: str | Path) -> Manifest:
         ok = (isinstance(v, (int, float)) and not isinstance(v, bool)) if typ is float else \
             isinstance(v, typ) and not (typ is int and isinstance(v, bool))
         if not ok:
-            raise ManifestError(f"{p}: [diagnosis].{k}: wrong type ({v!r}); see docs/campaigns.md")
+            raise ManifestError(f"{p}: [diagnosis].{k}: wrong type ({v!r}); "
+                                "see docs/reference/campaign-manifest.md")
     report = _check_keys(doc.get("report", {}), REPORT_KEYS, f"{p}: [report]")
     outputs = camp.get("outputs", ["csv", "parquet"])
     if not isinstance(outputs, list) or not outputs or not set(outputs) <= {"csv", "parquet"}:
@@ -536,16 +538,12 @@ def _assign_references(items: list[Item], cal: Calibration, where: str) -> None:
 
 
 # -- content keys ----------------------------------------------------------------------------
-def file_digest(path: Path) -> str:
-    """SHA-256 of a file (hex)."""
-    h = hashlib.sha256()
+def _file_sha256(path: Path) -> str:
+    """SHA-256 of a file (hex); :class:`ManifestError` naming it if it cannot be read."""
     try:
-        with open(path, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
+        return file_sha256(path)
     except OSError as exc:
         raise ManifestError(f"{path}: cannot read ({exc.strerror})") from None
-    return h.hexdigest()
 
 
 def assign_keys(man: Manifest, version: str = "") -> None:
@@ -554,13 +552,13 @@ def assign_keys(man: Manifest, version: str = "") -> None:
     and orbitrig's version). Labels and ids are not part of it: relabelling reuses results."""
     cal = man.calibration.describe()
     if man.calibration.mode == "table" and man.calibration.path is not None:
-        cal["table_sha256"] = file_digest(man.calibration.path)
+        cal["table_sha256"] = _file_sha256(man.calibration.path)
     common = {"format": RESULT_FORMAT, "orbitrig": version, "diagnosis": man.diagnosis,
               "calibration": cal, "pace": man.pace}
     digests: dict[str, str] = {}
     for it in man.items:
         src = ({"scenario": it.scenario_text} if it.kind == "scenario"
-               else {"recording_sha256": file_digest(it.recording)})  # type: ignore[arg-type]
+               else {"recording_sha256": _file_sha256(it.recording)})  # type: ignore[arg-type]
         digests[it.id] = hashlib.sha256(json.dumps(
             {**common, **src}, sort_keys=True, default=str).encode()).hexdigest()
     for it in man.items:

@@ -70,7 +70,7 @@ def group(df: Any, x: str, series: str | None, column: str) -> Groups:
     """Aggregate ``column`` of the ok rows over everything but ``x`` and ``series``."""
     ok = df[df["status"] == "ok"]
     xl = _levels(list(ok[x]))
-    sl = _levels(list(ok[series])) if series else [None]
+    sl: list[Any] = _levels(list(ok[series])) if series else [None]
     if all(isinstance(s, (int, float)) and not isinstance(s, bool) for s in sl):
         sl = sorted(sl)
     shape = (len(sl), len(xl))
@@ -208,7 +208,8 @@ def separation_table(df: Any, x: str, series: str | None) -> list[list[str]]:
 
 
 _READING = (
-    "Each item was calibrated and diagnosed as orbitrig diagnose does (docs/diagnosis.md). "
+    "Each item was calibrated and diagnosed as orbitrig diagnose does "
+    "(docs/explanation/diagnosis-chain.md). "
     "Points are means over the items of a group (e.g. the repeats of one bearing at one "
     "speed) and bars their standard deviation, as in the paper's figures. L is the semi-major "
     "axis of the PCA ellipse of the cage-synchronous orbit (Fig. 22); I sums log(1 + energy) "

@@ -29,7 +29,7 @@ class DmaReader(threading.Thread):
     """Owns the board while streaming: reads the DMA FIFO, disarms on request, drains."""
 
     def __init__(self, board: BoardSession, fifo: Any, out: queue.Queue[QueueItem], tuning: Tuning,
-                 timeout_error: type) -> None:
+                 timeout_error: type[BaseException]) -> None:
         super().__init__(name="orbitrig-dma-reader", daemon=True)
         self.board, self.fifo, self.out, self.t = board, fifo, out, tuning
         self.timeout_error = timeout_error

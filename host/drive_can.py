@@ -38,7 +38,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import can
 import cantools
@@ -114,13 +114,17 @@ class Drive:
             raise DriveError(f"drive node_id must be 1..127, got {node_id}")
         try:
             db = cantools.database.load_file(str(dbc))
+            if not isinstance(db, cantools.database.can.Database):
+                raise TypeError("a diagnostics database, not a CAN one")
             self._m = {n: db.get_message_by_name(n)
                        for n in ("Command", "Feedback", "Status", "Heartbeat")}
-        except (OSError, KeyError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+        except (OSError, KeyError, TypeError,
+                cantools.database.UnsupportedDatabaseFormatError) as exc:
             raise DriveError(f"{dbc}: not a usable drive DBC ({exc}); it needs Command, Feedback,"
                              " Status and Heartbeat messages") from None
         self.db = db
-        self.interface, self.channel, self.node_id, self.bitrate = interface, channel, node_id, bitrate
+        self.interface, self.channel = interface, channel
+        self.node_id, self.bitrate = node_id, bitrate
         hb_cycle = (self._m["Heartbeat"].cycle_time or 100) / 1000.0
         self.heartbeat_period_s = hb_cycle
         self.heartbeat_timeout_s = heartbeat_timeout_s or 5.0 * hb_cycle
@@ -136,7 +140,7 @@ class Drive:
         self._receiver: threading.Thread | None = None
         # Everything the bus thread updates is guarded by this (re-entrant) condition.
         self._cond = threading.Condition()
-        self._status: dict[str, float] | None = None
+        self._status: dict[str, Any] | None = None
         self._sample: DriveSample | None = None
         self._recent: deque[DriveSample] = deque(maxlen=_RECENT_SAMPLES)
         self._n_samples = 0
@@ -249,7 +253,9 @@ class Drive:
         if name is None or msg.is_extended_id or msg.is_error_frame:
             return
         try:
-            d = self._m[name].decode(bytes(msg.data), decode_choices=False)
+            # the drive's messages are not multiplexed: each decodes to one signal → value dict
+            d = cast("dict[str, Any]",
+                     self._m[name].decode(bytes(msg.data), decode_choices=False))
         except Exception:        # noqa: BLE001 - a malformed frame is skipped, not fatal
             return
         with self._cond:
@@ -259,14 +265,14 @@ class Drive:
                 if self._reset is not None and t >= self._reset.t_asked:
                     self._reset.heartbeat_back = True
             elif name == "Status":
-                self._status = d  # type: ignore[assignment]
+                self._status = d
             elif name == "Feedback" and self._status is not None:
                 st = self._status
                 self._publish(self._make_sample(t, d, st),
                               bool(st["FaultActive"]) or int(st["State"]) == _FAULT_STATE)
             self._cond.notify_all()
 
-    def _make_sample(self, t: float, fb: dict, st: dict) -> DriveSample:
+    def _make_sample(self, t: float, fb: dict[str, Any], st: dict[str, Any]) -> DriveSample:
         sc, fc = int(st["State"]), int(st["FaultCode"])
         return DriveSample(
             time_s=t, speed_rad_s=float(fb["ActualSpeed"]) * RAD_S_PER_RPM,

@@ -19,7 +19,8 @@ from orbitrig.host.errors import DriveError, DriveHeartbeatLost, DriveTimeout
 
 #: One telemetry row per Feedback frame, with the latest Status merged in (the drive sends a
 #: cycle's Status just before its Feedback). ``time_s`` is the frame's timestamp on the host's
-#: clock (UNIX s; see :mod:`orbitrig.host.drive_can`); ``state``/``fault_code`` are the DBC's values.
+#: clock (UNIX s; see :mod:`orbitrig.host.drive_can`); ``state``/``fault_code`` are the DBC's
+#: values.
 TELEMETRY_DTYPE = np.dtype([
     ("time_s", "<f8"), ("speed_rad_s", "<f8"), ("setpoint_rad_s", "<f8"), ("torque_nm", "<f8"),
     ("state", "u1"), ("fault_code", "<u2"), ("setpoint_reached", "u1")])
@@ -116,7 +117,8 @@ class TelemetryRecorder:
     def array(self) -> np.ndarray:
         """Rows kept so far (without a sink)."""
         with self._lock:
-            parts = self._kept + ([np.array(self._rows, dtype=TELEMETRY_DTYPE)] if self._rows else [])
+            parts = self._kept + ([np.array(self._rows, dtype=TELEMETRY_DTYPE)]
+                                  if self._rows else [])
         return np.concatenate(parts) if parts else np.zeros(0, TELEMETRY_DTYPE)
 
     def __enter__(self) -> TelemetryRecorder:
@@ -146,9 +148,9 @@ def decode_status_word(word: int) -> dict[str, int]:
 
 
 class DriveHook:
-    """Acquisition hook (``orbitrig.host.acquire.AcquisitionHook`` protocol): records the rig drive's
-    telemetry in ``/drive`` and, with ``speed_rad_s``, ramps to that speed and waits until it has
-    settled before the core is armed.
+    """Acquisition hook (``orbitrig.host.acquire.AcquisitionHook`` protocol): records the rig
+    drive's telemetry in ``/drive`` and, with ``speed_rad_s``, ramps to that speed and waits
+    until it has settled before the core is armed.
 
     ``config`` is a rig file's ``[drive]`` (default: the recording's rig's). ``simulate`` (None:
     when the interface is ``virtual``, a bus that only this process can reach) starts the

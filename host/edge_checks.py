@@ -14,9 +14,9 @@ faults leave no trace in the sequence numbers because the core never saw anythin
   a turning shaft cannot make its sensor's line toggle faster than that).
 
 Both are reported as events (``edge_gap``, ``glitch``) with their tick ranges; calibration and
-analysis then skip the gaps and drop the glitch pairs (docs/reliability.md). Everything here is
-vectorised per chunk and channel; the state carried between chunks is one tick, one typical
-interval and a short history of edge counts per channel.
+analysis then skip the gaps and drop the glitch pairs (docs/how-to/recover-from-faults.md).
+Everything here is vectorised per chunk and channel; the state carried between chunks is one tick,
+one typical interval and a short history of edge counts per channel.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import numba
 import numpy as np
 
 from orbitrig.calibration.sequence import GLITCH_FRACTION, time_order
+from orbitrig.common import ticks_to_seconds
 from orbitrig.fpga import words as W
 from orbitrig.fpga.rig import Rig
 
@@ -142,7 +143,7 @@ class EdgeTiming:
 
     def secs(self, tick: int) -> float:
         """Seconds since arm."""
-        return (int(tick) - self.start_tick) / self.clock
+        return float(ticks_to_seconds(int(tick), self.start_tick, self.clock))
 
     def feed(self, edges: dict[int, W.Edges], now_tick: int | None = None) -> list[Finding]:
         """Check one decoded chunk's edges (channel → Edges); returns what was found.
@@ -157,6 +158,7 @@ class EdgeTiming:
             if e is None or not len(e):
                 continue
             prev = self.last[name]
+            assert e.seq is not None      # decoded edges carry their sequence numbers
             tick, seq = e.tick, e.seq.astype(np.int64)
             if now_tick is not None:
                 near = np.abs(tick - now_tick) < _DISPLACED
@@ -217,7 +219,7 @@ class EdgeTiming:
                 continue
             out.append(Finding(
                 "edge_gap", ch, name, a, b, missing,
-                f"{name}: no edges for {(b - a) / self.clock * 1e3:.1f} ms from "
+                f"{name}: no edges for {ticks_to_seconds(b, a, self.clock) * 1e3:.1f} ms from "
                 f"t = {self.secs(a):.6f} s while the others turned (~{missing} edges "
                 "missing): sensor dropout? check its supply and connector"))
         return out
@@ -238,7 +240,7 @@ class EdgeTiming:
             c = np.interp([a, b], tick.astype(np.float64), count.astype(np.float64))
             counts.append((c[1] - c[0]) * self.epr[name] / self.epr[other])
         if not counts:
-            if others and any(self.last[o] is not None and self.last[o] <= a
+            if others and any((t := self.last[o]) is not None and t <= a
                               for o in self.hist if o != name):
                 return None   # the others have had nothing since: the shaft stopped
             return max(int(round((b - a) / typ)) - 1, 1)

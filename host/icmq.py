@@ -62,7 +62,8 @@ class Difference:
     def __str__(self) -> str:
         detail = ", ".join(f"{k} {w} → {h}" for k, (w, h) in self.fields.items())
         raw = f"0x{self.want:02X} → 0x{self.have:02X}"
-        return f"0x{self.address:02X} {self.name}: file→chip {raw}" + (f" ({detail})" if detail else "")
+        return f"0x{self.address:02X} {self.name}: file→chip {raw}" + \
+            (f" ({detail})" if detail else "")
 
 
 @dataclass(frozen=True)
@@ -127,9 +128,9 @@ class ICMQ:
         code = self.bridge.read(self.device, R.CHPREL_ADDRESS, 1)[0]
         name = R.release_name(code)
         if name is None:
+            known = ", ".join(f"0x{c:02X} {n}" for c, n in R.CHIP_RELEASES.items())
             raise ChipReleaseError(f"{self.where}: CHPREL (0x2F) reads 0x{code:02X}, not an iC-MQ "
-                                   f"release ({', '.join(f'0x{c:02X} {n}' for c, n in R.CHIP_RELEASES.items())}); "
-                                   "check which device answers at 0x55")
+                                   f"release ({known}); check which device answers at 0x55")
         if expected is not None and code != expected:
             raise ChipReleaseError(f"{self.where}: chip is {name} (CHPREL 0x{code:02X}) but the "
                                    f"configuration is for {R.release_name(expected)} "
@@ -177,8 +178,8 @@ class ICMQ:
         bad = [address + i for i, (w, h) in enumerate(zip(data, back))
                if (w ^ h) & _compare_mask(address + i)]
         if bad:
-            shown = ", ".join(f"0x{a:02X} wrote 0x{data[a - address]:02X} read 0x{back[a - address]:02X}"
-                              for a in bad[:4])
+            shown = ", ".join(f"0x{a:02X} wrote 0x{data[a - address]:02X} "
+                              f"read 0x{back[a - address]:02X}" for a in bad[:4])
             raise VerifyError(f"{self.where}: {step}: read-back differs at {len(bad)} address"
                               f"{'es' if len(bad) > 1 else ''} ({shown}); EEPROM not written, "
                               "chip left in standby (END = 0); check the supply and retry")
@@ -225,8 +226,9 @@ class ICMQ:
         end_byte = self._set_end(True)
         rep.steps.append("END=1")
         if (end_byte ^ config.image[R.END_ADDRESS]) & 0x7F:
-            raise VerifyError(f"{self.where}: 0x02 changed while enabling (bits 6:0 0x{end_byte & 0x7F:02X}"
-                              f", file 0x{config.image[R.END_ADDRESS] & 0x7F:02X}); EEPROM not written")
+            raise VerifyError(f"{self.where}: 0x02 changed while enabling (bits 6:0 "
+                              f"0x{end_byte & 0x7F:02X}, file "
+                              f"0x{config.image[R.END_ADDRESS] & 0x7F:02X}); EEPROM not written")
         bad = diff_images(config.image, self.read_config())
         if bad:
             raise VerifyError(f"{self.where}: after END=1 the chip reads differently ({bad[0]}); "
@@ -240,15 +242,15 @@ class ICMQ:
         return rep
 
     # -- EEPROM ------------------------------------------------------------------------------
-    def _store(self, image: bytes, standby: bytes) -> None:
+    def _store(self, image: bytes, standby: bytes | bytearray) -> None:
         e = self.eeprom
         self._eeprom_write(0, bytes(standby))
         self._eeprom_write(e.crc_address, bytes((R.eeprom_crc(bytes(standby)),)))
         data, crc = self.read_eeprom()
         if data != bytes(standby) or crc != R.eeprom_crc(bytes(standby)):
             bad = [a for a in range(R.CONFIG_SIZE) if data[a] != standby[a]]
-            raise VerifyError(f"{self.where}: EEPROM read-back differs "
-                              f"({'at ' + ', '.join(f'0x{a:02X}' for a in bad[:4]) if bad else 'CRC'})"
+            which = "at " + ", ".join(f"0x{a:02X}" for a in bad[:4]) if bad else "CRC"
+            raise VerifyError(f"{self.where}: EEPROM read-back differs ({which})"
                               "; END=1 not stored, the sensor will boot in standby; "
                               "retry, or replace the EEPROM")
         # END = 1 last, with the CRC that matches it.
@@ -335,8 +337,8 @@ def recording_info(config: dict, when: str) -> dict:
 
 
 class SensorConfigHook:
-    """Acquisition hook (``orbitrig.host.acquire.AcquisitionHook`` protocol): reads back the iC-MQ of
-    every rig sensor that names a ``port`` and stores it with ``writer.set_sensor_config`` —
+    """Acquisition hook (``orbitrig.host.acquire.AcquisitionHook`` protocol): reads back the iC-MQ
+    of every rig sensor that names a ``port`` and stores it with ``writer.set_sensor_config`` —
     at the start (a sensor that cannot be read stops the acquisition before arm: its data could
     not be trusted), and again at the stop (the error registers then tell whether the chip saw
     errors during the run; a failure there only warns)."""

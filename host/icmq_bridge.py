@@ -1,9 +1,10 @@
 """The host side of the serial-to-I²C bridge that reaches each sensor's iC-MQ.
 
-The protocol is ours and is specified in ``docs/icmq-bridge.md``: length-prefixed frames with a
-start byte, a sequence number and a CRC-16/CCITT-FALSE; every request gets exactly one response
-carrying a status (ACK or one of the NAKs). Transport faults (no answer, a corrupt answer, the
-bridge reporting a corrupt request, an I²C bus error) are retried; an I²C NAK is reported at once.
+The protocol is ours and is specified in ``docs/reference/icmq-bridge.md``: length-prefixed frames
+with a start byte, a sequence number and a CRC-16/CCITT-FALSE; every request gets exactly one
+response carrying a status (ACK or one of the NAKs). Transport faults (no answer, a corrupt answer,
+the bridge reporting a corrupt request, an I²C bus error) are retried; an I²C NAK is reported at
+once.
 
 :class:`I2CBridge` is the small interface the chip code talks to, so another adapter (an FTDI
 MPSSE, a Linux ``/dev/i2c-N``) can be added beside :class:`SerialBridge`. Simulated bridges are
@@ -113,7 +114,7 @@ class I2CBridge(ABC):
     def write(self, device: int, register: int, data: bytes) -> None:
         """Write ``data`` starting at ``register`` of 7-bit I²C ``device``."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional: most adapters have nothing to release
         """Release the adapter (default: nothing to release)."""
 
     @property
@@ -173,7 +174,8 @@ def open_port(url: str, baudrate: int = DEFAULT_BAUD) -> serial.SerialBase:
         return serial.serial_for_url(url, baudrate=baudrate, timeout=0)
     except (serial.SerialException, ValueError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise BridgeError(f"port {url}: cannot open ({msg}); check the device name or URL") from None
+        raise BridgeError(f"port {url}: cannot open ({msg}); check the device name or URL") \
+            from None
 
 
 class SerialBridge(I2CBridge):
@@ -265,8 +267,9 @@ class SerialBridge(I2CBridge):
                     f"port {self.description}: I²C device 0x{device:02X} did not acknowledge "
                     f"the {part} ({what} at 0x{reg:02X}); check the sensor's supply and wiring"
                 ) from None
+            status = STATUS_NAMES.get(nak.status, nak.status)
             raise BridgeError(f"port {self.description}: bridge refused the {what} at 0x{reg:02X}"
-                              f" of device 0x{device:02X} ({STATUS_NAMES.get(nak.status, nak.status)})"
+                              f" of device 0x{device:02X} ({status})"
                               "; update the bridge firmware") from None
 
     # -- the transaction with retries -------------------------------------------------------

@@ -1,13 +1,13 @@
 """Sensor configuration files (TOML): one iC-MQ's 47 configuration bytes, readable and diffable.
 
-Layout (see ``docs/sensors-and-drive.md``)::
+Layout (see ``docs/reference/icmq-sensor.md``)::
 
     format = "orbitrig-icmq"
     version = 1
     chip = "iC-MQX1"          # optional: the release (CHPREL) the file was made for
     sensor = "s0"             # optional: which rig sensor it belongs to
 
-    [registers]               # all of 0x00..0x2E, one byte each (what `orbitrig sensor dump` writes)
+    [registers]               # 0x00..0x2E, one byte each (what `orbitrig sensor dump` writes)
     0x00 = 0x50               # DEVID: ENFAST=0 DEVID=80
     0x01 = 0x00               # CFG01
     ...
@@ -123,7 +123,8 @@ class SensorConfig:
             image[addr] = val
         missing = [a for a in range(R.CONFIG_SIZE) if a not in image]
         if missing:
-            shown = ", ".join(f"0x{a:02X}" for a in missing[:8]) + (" …" if len(missing) > 8 else "")
+            shown = ", ".join(f"0x{a:02X}" for a in missing[:8]) + \
+                (" …" if len(missing) > 8 else "")
             raise SensorConfigError(f"{source}: [registers] lacks {len(missing)} of 0x00..0x2E "
                                     f"({shown}); a configuration gives every byte")
         img = bytearray(image[a] for a in range(R.CONFIG_SIZE))
@@ -142,7 +143,7 @@ class SensorConfig:
     # -- writing -----------------------------------------------------------------------------
     def to_toml(self) -> str:
         """The file text: the full image as ``[registers]`` with a decoding comment per byte."""
-        lines = ["# iC-MQ sensor configuration (orbitrig; see docs/sensors-and-drive.md).",
+        lines = ["# iC-MQ sensor configuration (orbitrig; see docs/reference/icmq-sensor.md).",
                  "# [registers] holds all of 0x00..0x2E. Add a [fields] table to change a named",
                  "# field on top of the bytes. Bit 7 of 0x02 (END) is set by programming.",
                  f'format = "{FORMAT}"', f"version = {VERSION}"]
@@ -162,7 +163,8 @@ def _quote(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def apply_setting(image: bytes, name: str, value: object, where: str = "setting") -> bytes:
+def apply_setting(image: bytes | bytearray, name: str, value: object,
+                  where: str = "setting") -> bytes:
     """``image`` with one named field or raw register (``"0x19"``) set to ``value``."""
     if isinstance(value, bool):
         value = int(value)

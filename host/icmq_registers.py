@@ -98,7 +98,8 @@ _F3 = "datasheet Rev F3 p.15"
 _REF = "reference/hardware.md"
 
 FIELDS: tuple[Field, ...] = (
-    Field("ENFAST", 0x00, 7, 7, "rw", "configuration interface clock: 0 ≈ 80 kHz, 1 ≈ 320 kHz", _D4),
+    Field("ENFAST", 0x00, 7, 7, "rw", "configuration interface clock: 0 ≈ 80 kHz, 1 ≈ 320 kHz",
+          _D4),
     Field("DEVID", 0x00, 6, 0, "rw", "device ID of the configuration EEPROM", _D4),
     Field("END", 0x02, 7, 7, "rw",
           "0 standby, 1 enabled; a read does not return the chip's state", _F3),
@@ -130,7 +131,8 @@ def _registers() -> dict[int, Register]:
     regs[CHPREL_ADDRESS] = Register(CHPREL_ADDRESS, "CHPREL", "ro",
                                     "chip release (ROM): 0x04 iC-MQ3, 0x08 iC-MQX, 0x09 iC-MQX1")
     for i, a in enumerate(ERROR_RAM):
-        regs[a] = Register(a, f"ERRRAM{i}", "ro", "error memory (RAM), bit meaning not in the facts")
+        regs[a] = Register(a, f"ERRRAM{i}", "ro",
+                           "error memory (RAM), bit meaning not in the facts")
     for i, a in enumerate(ERROR_BUFFER):
         regs[a] = Register(a, f"ERRBUF{i}", "ro",
                            "intermediate error information buffer, bit meaning not in the facts")

@@ -27,6 +27,11 @@ from orbitrig.host.errors import RecordingError
 from orbitrig.host.recording_format import (DRIVE_DTYPE, EVENT_DTYPE, FORMAT_NAME, FORMAT_VERSION,
                                             GAP_KINDS, attr_text)
 
+#: the datasets of an /edges/<sensor> and of an /analog/<probe> group, with their dtypes
+_EDGE_COLUMNS: tuple[tuple[str, type[np.generic]], ...] = (
+    ("tick", np.int64), ("level", np.uint8), ("seq", np.uint16))
+_ANALOG_COLUMNS: tuple[tuple[str, type[np.generic]], ...] = (("tick", np.int64), ("code", np.int16))
+
 
 @dataclass(frozen=True)
 class Truth:
@@ -177,10 +182,10 @@ class Recording:
         self._ds("raw/words", np.uint64)
         self._ds("events", EVENT_DTYPE)
         for s in self.rig.sensors:
-            for k, dt in (("tick", np.int64), ("level", np.uint8), ("seq", np.uint16)):
+            for k, dt in _EDGE_COLUMNS:
                 self._ds(f"edges/{s.name}/{k}", dt)
         for p in self.rig.probes:
-            for k, dt in (("tick", np.int64), ("code", np.int16)):
+            for k, dt in _ANALOG_COLUMNS:
                 self._ds(f"analog/{p.name}/{k}", dt)
 
     # -- metadata ---------------------------------------------------------------------------
@@ -189,8 +194,8 @@ class Recording:
         """All root attributes (numpy scalars turned into Python values)."""
         out = {}
         for k, v in self._f.attrs.items():
-            out[k] = v.item() if isinstance(v, np.generic) else attr_text(v) if isinstance(v, bytes) \
-                else v
+            out[k] = v.item() if isinstance(v, np.generic) else \
+                attr_text(v) if isinstance(v, bytes) else v
         return out
 
     @property

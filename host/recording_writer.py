@@ -188,7 +188,8 @@ class RecordingWriter:
         f["drive"].attrs.update({"t": "s since the recording started (host clock)",
                                  "wall_time": "s since 1970 (UTC)", "setpoint": "rad/s",
                                  "speed": "rad/s", "torque": "N m",
-                                 "status": "drive status word (see docs/recording-format.md)"})
+                                 "status": "drive status word "
+                                            "(see docs/reference/recording-format.md)"})
         self.config: dict[str, tuple[_Column, _Column, _Column]] = {}
         g = f.create_group("sensor_config")
         for s in rig.sensors:
@@ -252,7 +253,8 @@ class RecordingWriter:
         self.append_event("mark", tick_start=tick, tick_end=tick, message=message)
 
     def append_truth(self, samples: Mapping[str, np.ndarray]) -> None:
-        """Ground-truth samples (``t``, ``theta0``, ``x``, ``y``: s, rad, m, m) of an emulated run."""
+        """Ground-truth samples (``t``, ``theta0``, ``x``, ``y``: s, rad, m, m) of an emulated
+        run."""
         if self.truth is None or not samples:
             return
         arrs = {k: np.asarray(samples.get(k, ()), np.float64).reshape(-1) for k in self.truth}

@@ -1,9 +1,9 @@
 """Self-contained HTML reports of a diagnosis: one file, images inlined as base64 PNG, no
 external style sheet or script, so it can be mailed or archived with the recording.
 
-``diagnosis_figures`` renders the figures of one or more diagnosed runs (``orbitrig.analysis.plots``);
-``render_html`` assembles sections of text, tables and figures; ``write_report`` writes the
-file and, on request, the PNGs beside it.
+``diagnosis_figures`` renders the figures of one or more diagnosed runs
+(``orbitrig.analysis.plots``); ``render_html`` assembles sections of text, tables and figures;
+``write_report`` writes the file and, on request, the PNGs beside it.
 """
 
 from __future__ import annotations
@@ -96,7 +96,8 @@ def write_report(path: str | Path, title: str, sections: Sequence[Section],
         p.write_text(render_html(title, sections, meta, notes), encoding="utf-8")
         written.append(p)
     except OSError as exc:
-        raise ReportError(f"{exc.filename or p}: cannot write the report ({exc.strerror})") from None
+        raise ReportError(f"{exc.filename or p}: cannot write the report ({exc.strerror})") \
+            from None
     if png_dir is not None:
         written += save_images(png_dir, [im for s in sections for im in s.images])
     return written
@@ -190,7 +191,7 @@ _READING = (
     "which ring carries the defect and which turns with the shaft (away from a defect on a "
     "stationary inner ring whose outer ring turns, as on the paper's bench; 'either way' when "
     "pulses and gaps are alike). I sums the energies at harmonics 2-10 of the fault order. "
-    "docs/diagnosis.md explains each step.")
+    "docs/explanation/diagnosis-chain.md explains each step.")
 
 
 def diagnosis_report(path: str | Path, title: str, runs: Sequence[Run],

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from rich.console import Console, Group
+from rich.console import Console, Group, RenderableType
 from rich.live import Live
 from rich.table import Table
 from rich.text import Text
@@ -151,7 +151,7 @@ class StatusDisplay(QuietStatus):
         chans.add_column("speed (rpm)", justify="right")
         for name, rate in f.edges_per_s.items():
             chans.add_row(name, _fmt_rate(rate), f"{f.rpm.get(name, 0.0):.2f}")
-        parts = [Text(self.title, style="bold"), head, chans]
+        parts: list[RenderableType] = [Text(self.title, style="bold"), head, chans]
         if f.stopping:
             parts.append(Text(f"stopping: {f.stopping}", style="bold cyan"))
         return Group(*parts)

@@ -125,6 +125,7 @@ class StreamRecorder:
             if name is None:
                 self._unexpected("edge", ch, len(e), e.tick, wall)
                 continue
+            assert e.level is not None and e.seq is not None   # the decoder gives both
             self.writer.append_edges(name, e.tick, e.level, e.seq)
             self.edges[name] += len(e)
             data_last = max(data_last, int(e.tick[-1]))
@@ -252,7 +253,7 @@ class StreamRecorder:
                                      f"t = {self.secs(a):.3f} s"))
                     rows.append(("channel_resumed", ch, a, b,
                                  f"{name}: edges again at t = {self.secs(b):.3f} s after "
-                                 f"{(b - a) / self.clock:.3f} s of silence"))
+                                 f"{ticks_to_seconds(b, a, self.clock):.3f} s of silence"))
                     self.silent[name] = False
                 self.last_edge[name] = int(ticks[-1])
             elif not self.silent[name] and self.now_tick - ref > limit:
@@ -318,7 +319,7 @@ class StreamRecorder:
                 break
             old = h
         dt_wall = now - old[0]
-        dt_cap = (self.last_tick - old[2]) / self.clock
+        dt_cap = float(ticks_to_seconds(self.last_tick, old[2], self.clock))
         wps = (self.words - old[1]) / dt_wall if dt_wall > 0 else 0.0
         eps = {k: ((v - old[3][k]) / dt_cap if dt_cap > 0 else 0.0) for k, v in self.edges.items()}
         rpm = {k: 60.0 * r / self.epr[k] for k, r in eps.items()}

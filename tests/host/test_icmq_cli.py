@@ -33,7 +33,8 @@ def test_help_lists_actions(capsys):
 
 def test_dump_edit_program_read(port, tmp_path, capsys):
     f = tmp_path / "s0.toml"
-    assert main(["sensor", "dump", "--port", port + "?chprel=0x08", "-o", str(f), "--sensor", "s0"]) == 0
+    assert main(["sensor", "dump", "--port", port + "?chprel=0x08", "-o", str(f),
+                 "--sensor", "s0"]) == 0
     text = f.read_text()
     assert 'chip = "iC-MQX"' in text and 'sensor = "s0"' in text
     f.write_text(text + "\n[fields]\nSWAPAB = 1\n")
