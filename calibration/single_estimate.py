@@ -19,6 +19,9 @@ from orbitrig.calibration.spectral import irfft_rows, rfft_rows
 
 
 def combine_single(tracks: Sequence[Track], revs: Revolutions) -> Combined:
+    """Each track's correction (count space, rad per edge): the weighted synchronous average
+    of its residual over its complete revolutions without orders 0 and 1; the uncertainties
+    from the scatter of those revolutions."""
     cs, pending = [], []
     for tr, rows, w in zip(tracks, revs.rows, revs.weights):
         N = tr.src.edges_per_rev

@@ -167,11 +167,14 @@ class _Doc:
         self.where = where
 
     def err(self, key: str, what: str) -> TableError:
+        """The error for ``key`` of this object: the file, the key path and ``what``."""
         k = f"{self.where}.{key}" if self.where else key
         return TableError(f"{self.path}: key '{k}' {what}")
 
     def get(self, key: str, types: tuple[type, ...], required: bool = True,
             default: Any = None) -> Any:
+        """The value of ``key``, one of ``types`` (bool is never taken for int); ``default``
+        when absent and not ``required``."""
         if key not in self.obj:
             if required:
                 raise self.err(key, "is missing (write the table with orbitrig calibrate)")
@@ -186,6 +189,7 @@ class _Doc:
         return v
 
     def sub(self, key: str) -> _Doc:
+        """The JSON object under ``key``."""
         v = self.get(key, (dict,))
         return _Doc(self.path, v, f"{self.where}.{key}" if self.where else key)
 
@@ -211,6 +215,7 @@ class _Doc:
         return v
 
     def array(self, key: str, n: int, nonneg: bool = False) -> np.ndarray:
+        """A list of ``n`` finite numbers as float64 (≥ 0 each when ``nonneg``)."""
         v = self.get(key, (list,))
         if len(v) != n:
             raise self.err(key, f"has {len(v)} values, edges_per_rev says {n}")
