@@ -116,10 +116,9 @@ def revolution_period(resid: np.ndarray, expected: int, pole_pairs: int = 0) -> 
 
 
 def fft_friendly_length(n: int) -> int:
-    """The largest length ≤ n whose prime factors are 2, 3, 5, 7 and 11: an FFT of it is
-    several times faster than one of a length with a large prime factor (the longest run of a
-    recording has any length). Measured: at most 1.6 % shorter for 10⁴ ≤ n < 10⁵ (0.2 % on
-    average), 2.0 % for 10³ ≤ n < 10⁴."""
+    """The largest length ≤ n whose prime factors are 2, 3, 5, 7 and 11, looked for down to
+    n/50 + 64 below n (n itself when there is none): the FFT of a length with a large prime
+    factor is slow, and the longest run of a recording has any length."""
     for m in range(n, max(n - n // 50 - 64, 1), -1):
         k = m
         for p in (2, 3, 5, 7, 11):

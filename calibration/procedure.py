@@ -81,8 +81,8 @@ def _prepare_sensor(name: str, edges: Edges, start_tick: int, clock_hz: float,
     nf = nominal_fit(t[lr], ec.count[lr], N, knots_per_rev)
     resid = nf.resid
     if check_period:
-        # on the longest stretch of the run with an FFT-friendly length (≤ 1 % shorter): the
-        # check's transforms of an arbitrary length cost 5-10x more
+        # on the longest stretch of the run with an FFT-friendly length (a little shorter): the
+        # check's transforms of an arbitrary length are slow
         pc = revolution_period(resid[:fft_friendly_length(resid.size)], N, pole_pairs)
         if not pc.ok:
             raise EstimationError(_period_message(name, pc))
