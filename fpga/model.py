@@ -15,17 +15,24 @@ produce the same words as :meth:`CaptureModel.run`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
+import numpy.typing as npt
 
 from orbitrig.fpga import words as W
 from orbitrig.fpga.errors import StimulusError
-from orbitrig.fpga.registers import LIVE_REGISTERS, register_map
+from orbitrig.fpga.model_kernels import (ST_CREDIT, ST_DROPS, ST_LAST_DROP, ST_NPEND, ST_OCC,
+                                         ST_PRELOAD, ST_SIZE, ST_T, ST_TOTAL, T_MASK, analog_words,
+                                         arbiter, digital_events, edge_words, periodic_fires)
+from orbitrig.fpga.registers import LIVE_REGISTERS, Register, register_map
 
-_T_MASK = np.int64(W.TIMESTAMP_MASK)
+IntArray = npt.NDArray[np.int64]
+WordArray = npt.NDArray[np.uint64]
+# a chunk's events: source s owns [offsets[s], offsets[s+1]) of the cycle-sorted (cycle, word)
+Events = tuple[IntArray, IntArray, WordArray]
+
 
 
 @dataclass(frozen=True)
@@ -52,7 +59,7 @@ class CoreConfig:
         """Arbiter sources: header, heartbeat, digital channels, analog channels."""
         return 2 + self.n_digital + self.n_analog
 
-    def registers(self) -> dict:
+    def registers(self) -> dict[str, Register]:
         """The register map for these generics."""
         return register_map(self.n_digital, self.n_analog, self.clock_hz, self.fifo_depth)
 
@@ -95,7 +102,7 @@ class Stimulus:
     initial_levels: Sequence[int] = ()
     analog: Sequence[AnalogSource] = ()
     ready: np.ndarray | None = None
-    registers: dict = field(default_factory=dict)
+    registers: dict[str, int] = field(default_factory=dict)
     writes: Sequence[tuple[int, str, int]] = ()
 
 
@@ -151,352 +158,6 @@ class _Schedule:
         return self.vals[name][max(i, 0)]
 
 
-# --- compiled kernels --------------------------------------------------------------------------
-@numba.njit(cache=True, nogil=True)
-def _seg_at(st, t, k):
-    """Advance segment index k so that st[k] <= t < st[k+1]."""
-    while k + 1 < st.size and st[k + 1] <= t:
-        k += 1
-    return k
-
-
-@numba.njit(cache=True, nogil=True)
-def _first_accept(c, lo, hi, g_t, g_v):
-    """First cycle t in [lo, hi] with t - c >= max(1, G(t)); -1 if none."""
-    k = _seg_at(g_t, lo, 0)
-    t = lo
-    while t <= hi:
-        g = g_v[k]
-        if g < 1:
-            g = 1
-        seg_end = g_t[k + 1] - 1 if k + 1 < g_t.size else hi
-        if seg_end > hi:
-            seg_end = hi
-        cand = c + g
-        if cand < t:
-            cand = t
-        if cand <= seg_end:
-            return cand
-        t = seg_end + 1
-        k += 1
-    return -1
-
-
-@numba.njit(cache=True, nogil=True)
-def _digital_events(changes, st, until, t0, ch, g_t, g_v, en_t, en_v, md_t, md_v):
-    """Run one channel's synchroniser and glitch filter over cycles [t0, until).
-
-    A pin change at cycle c reaches the filter (after the two synchroniser flops) at c + 2;
-    the level is accepted at the first cycle t with t - (c + 1) >= G(t) while it lasts, i.e. up
-    to the cycle after the next change. st (int64[6]): accepted level F, current run level y,
-    run start c (-1: stable since arm), sequence counter, and a run that closed at the chunk's
-    end but may still be accepted in the next chunk's first cycle (start, level; -1: none).
-    Returns (accept_cycle, level, timestamp cycle, seq) of generated events."""
-    n = changes.size
-    cap = n + 2
-    acc = np.empty(cap, np.int64)
-    lev = np.empty(cap, np.int64)
-    tsc = np.empty(cap, np.int64)
-    sqs = np.empty(cap, np.int64)
-    m = 0
-    F, y, c, seq, pc, py = st[0], st[1], st[2], st[3], st[4], st[5]
-    ke = 0
-    km = 0
-    last = until - 1
-    for j in range(-1, n + 1):
-        if j == -1:
-            # the run carried over from the previous chunk: only cycle t0 is left to it
-            if pc < 0 or t0 > last:
-                continue
-            rc, ry, lo, hi = pc, py, t0, t0
-            pc = -1
-        else:
-            rc, ry = c, y
-            lo = c + 2
-            hi = changes[j] + 1 if j < n else last
-            if lo < t0:
-                lo = t0
-        if rc >= 0 and ry != F:
-            top = hi if hi < last else last
-            t = _first_accept(rc + 1, lo, top, g_t, g_v) if lo <= top else -1
-            if t >= 0:
-                F = ry
-                ke = _seg_at(en_t, t, ke)
-                km = _seg_at(md_t, t, km)
-                if (en_v[ke] >> ch) & 1:
-                    bit = 2 * ch + (0 if ry == 1 else 1)
-                    if (md_v[km] >> bit) & 1:
-                        acc[m] = t
-                        lev[m] = ry
-                        tsc[m] = rc
-                        sqs[m] = seq & 0x7FFF
-                        seq += 1
-                        m += 1
-            elif j >= 0 and j < n and hi > last:
-                pc, py = rc, ry          # its last chance is cycle `until`, in the next chunk
-        if 0 <= j < n:
-            c = changes[j]
-            y = 1 - y
-    st[0], st[1], st[2], st[3], st[4], st[5] = F, y, c, seq, pc, py
-    return acc[:m], lev[:m], tsc[:m], sqs[:m]
-
-
-@numba.njit(cache=True, nogil=True)
-def _periodic_fires(last, t0, until, p_t, p_v):
-    """Cycles in [t0, until) where a source with period register P fires: P(t) != 0 and
-    t - last >= P(t). `last` is the previous fire (very negative: never). Returns fires, last."""
-    k = _seg_at(p_t, t0, 0)
-    if k + 1 >= p_t.size and p_v[k] != 0:
-        # one period for the whole window (the common case): an arithmetic sequence
-        p = p_v[k]
-        first = last + p
-        if first < t0:
-            first = t0
-        if first >= until:
-            return np.empty(0, np.int64), last
-        out = np.arange(first, until, p)
-        return out, out[-1]
-    out = np.empty(16, np.int64)
-    m = 0
-    t = t0
-    while t < until:
-        k = _seg_at(p_t, t, k)
-        p = p_v[k]
-        seg_end = p_t[k + 1] if k + 1 < p_t.size else until
-        if seg_end > until:
-            seg_end = until
-        if p == 0:
-            t = seg_end
-            continue
-        cand = last + p
-        if cand < t:
-            cand = t
-        if cand < seg_end:
-            if m >= out.size:
-                o2 = np.empty(2 * out.size, np.int64)
-                o2[:m] = out[:m]
-                out = o2
-            out[m] = cand
-            m += 1
-            last = cand
-            t = cand + 1
-        else:
-            t = seg_end
-    return out[:m], last
-
-
-# arbiter state vector indices
-_OCC, _HEAD, _DROPS, _FIRST, _NEED_HB, _TOTAL, _NPEND, _T, _PRELOAD, _LAST_DROP, _CREDIT = range(11)
-_ST_SIZE = 11
-
-
-@numba.njit(cache=True, nogil=True)
-def _is_blocked(t, ba, bb, bi):
-    while bi < ba.size and bb[bi] <= t:
-        bi += 1
-    return (bi < ba.size and ba[bi] <= t), bi
-
-
-@numba.njit(cache=True, nogil=True)
-def _ready_count(t, tn, ba, bb, bi):
-    """Non-blocked cycles in [t, tn)."""
-    n = tn - t
-    k = bi
-    while k < ba.size and ba[k] < tn:
-        a = ba[k] if ba[k] > t else t
-        b = bb[k] if bb[k] < tn else tn
-        if b > a:
-            n -= b - a
-        k += 1
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _edge_words(ch, lev, seq, ts):
-    out = np.empty(ts.size, np.uint64)
-    base = (np.uint64(2) << np.uint64(60)) | (np.uint64(ch) << np.uint64(56))
-    for i in range(ts.size):
-        out[i] = base | (np.uint64(lev[i]) << np.uint64(55)) | \
-            (np.uint64(seq[i] & 0x7FFF) << np.uint64(40)) | np.uint64(ts[i] & 0xFFFFFFFFFF)
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _analog_words(m, codes, ts):
-    out = np.empty(ts.size, np.uint64)
-    base = (np.uint64(3) << np.uint64(60)) | (np.uint64(m) << np.uint64(56))
-    for i in range(ts.size):
-        out[i] = base | (np.uint64(np.int64(codes[i]) & 0xFFFF) << np.uint64(40)) | \
-            np.uint64(ts[i] & 0xFFFFFFFFFF)
-    return out
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _pop(fifo, head, out, n_out, occ, credit):
-    """Deliver the FIFO's head word; returns the updated (head, n_out, occ, credit)."""
-    out[n_out] = fifo[head]
-    head += 1
-    if head == fifo.size:
-        head = 0
-    return head, n_out + 1, occ - 1, credit - 1 if credit > 0 else credit
-
-
-@numba.njit(cache=True, nogil=True)
-def _arbiter(until, src_off, ev_cycle, ev_word, ba, bb, st, fifo, pend_w, pend_v,
-             out, hb_src, stop_when_empty):
-    """Advance the arbiter, FIFO and output over cycles [st[_T], until).
-
-    Events come as one sorted run per source: source s owns ev_*[src_off[s]:src_off[s+1]].
-    Returns the number of words popped into `out` (the words the DMA accepted)."""
-    D = fifo.size
-    occ, head = st[_OCC], st[_HEAD]
-    drops, first, need_hb = st[_DROPS], st[_FIRST], st[_NEED_HB]
-    total, npend, t = st[_TOTAL], st[_NPEND], st[_T]
-    preload, last_drop, credit = st[_PRELOAD], st[_LAST_DROP], st[_CREDIT]
-    nsrc = pend_v.size
-    big = np.int64(1) << 62
-    heads = src_off[:-1].copy()
-    ends = src_off[1:]
-    hc = np.empty(nsrc, np.int64)   # cycle of each source's next event (big: none left)
-    nxt = big                       # cycle of the next event of any source
-    for s in range(nsrc):
-        hc[s] = ev_cycle[heads[s]] if heads[s] < ends[s] else big
-        if hc[s] < nxt:
-            nxt = hc[s]
-    n_out = 0
-    bi = 0
-    while t < until:
-        idle = occ == 0 and npend == 0 and drops == 0 and need_hb == 0
-        if idle:
-            if stop_when_empty:
-                break
-            if nxt >= until:
-                t = until
-                break
-            t = nxt
-            # fast path: the events of cycle t pass one per cycle with nothing else happening:
-            # pending at t, written at t+1..t+k, delivered at t+2..t+k+1, idle again at t+k+2
-            k = 0
-            nxt2 = big
-            for s in range(nsrc):
-                c = hc[s]
-                if c == t:
-                    k += 1
-                    h = heads[s] + 1
-                    if h < ends[s] and ev_cycle[h] < nxt2:
-                        nxt2 = ev_cycle[h]
-                elif c < nxt2:
-                    nxt2 = c
-            if nxt2 >= t + k + 2 and t + k + 2 <= until and (credit < 0 or credit >= k):
-                # no blocked cycle in [t+2, t+k+2): the next blocked interval starts later
-                while bi < ba.size and bb[bi] <= t + 2:
-                    bi += 1
-                if bi >= ba.size or ba[bi] >= t + k + 2:
-                    for s in range(nsrc):
-                        if hc[s] == t:
-                            h = heads[s]
-                            out[n_out] = ev_word[h]
-                            n_out += 1
-                            h += 1
-                            heads[s] = h
-                            hc[s] = ev_cycle[h] if h < ends[s] else big
-                    if credit > 0:
-                        credit -= k
-                    nxt = nxt2
-                    t = t + k + 2
-                    continue
-        has_ev = nxt == t
-        can_write = need_hb != 0 or (drops > 0 and occ <= D - 2) or \
-            (drops == 0 and npend > 0 and occ < D)
-        if not has_ev and not can_write:
-            tn = nxt if nxt < until else until
-            if npend == 0 and drops == 0 and need_hb == 0:
-                # nothing to write before tn: only pops happen
-                if occ > 0:
-                    k = _ready_count(t, tn, ba, bb, bi)
-                    if credit >= 0 and k > credit:
-                        k = credit
-                    if k > occ:
-                        k = occ
-                    for _ in range(k):
-                        head, n_out, occ, credit = _pop(fifo, head, out, n_out, occ, credit)
-                t = tn
-                continue
-            # a write waits for room: jump to the next cycle that pops
-            blk, bi = _is_blocked(t, ba, bb, bi)
-            r = bb[bi] if blk else t
-            if credit == 0:
-                r = until
-            if r >= tn:
-                t = tn
-                continue
-            head, n_out, occ, credit = _pop(fifo, head, out, n_out, occ, credit)
-            t = r + 1
-            continue
-        # a full cycle at t: pop, write, new events
-        blk, bi = _is_blocked(t, ba, bb, bi)
-        pop = occ > 0 and not blk and credit != 0
-        occ_start = occ
-        if pop:
-            head, n_out, occ, credit = _pop(fifo, head, out, n_out, occ, credit)
-        wrote = False
-        w = np.uint64(0)
-        if need_hb != 0:
-            w = (np.uint64(5) << np.uint64(60)) | np.uint64((preload + t) & _T_MASK)
-            need_hb = 0
-            wrote = True
-        elif drops > 0:
-            if occ_start <= D - 2:
-                cnt = drops if drops < 0xFFFFFF else 0xFFFFFF
-                w = (np.uint64(4) << np.uint64(60)) | (np.uint64(cnt) << np.uint64(36)) | \
-                    np.uint64(first & 0xFFFFFFFFF)
-                drops = 0
-                need_hb = 1
-                wrote = True
-        elif npend > 0 and occ_start < D:
-            for s in range(nsrc):
-                if pend_v[s]:
-                    w = pend_w[s]
-                    pend_v[s] = False
-                    npend -= 1
-                    wrote = True
-                    break
-        if wrote:
-            tail = head + occ
-            if tail >= D:
-                tail -= D
-            fifo[tail] = w
-            occ += 1
-        if has_ev:
-            nxt = big
-            for s in range(nsrc):
-                if hc[s] == t:
-                    h = heads[s]
-                    if pend_v[s]:
-                        if s != hb_src:
-                            if drops == 0:
-                                # the record keeps 36 bits of the event's timestamp, and every
-                                # dropped word holds at least those in its low bits
-                                first = np.int64(ev_word[h] & np.uint64(0xFFFFFFFFF))
-                            drops += 1
-                            if total < 0xFFFFFFFF:
-                                total += 1
-                            last_drop = t
-                    else:
-                        pend_w[s] = ev_word[h]
-                        pend_v[s] = True
-                        npend += 1
-                    h += 1
-                    heads[s] = h
-                    hc[s] = ev_cycle[h] if h < ends[s] else big
-                if hc[s] < nxt:
-                    nxt = hc[s]
-        t += 1
-    st[_OCC], st[_HEAD], st[_DROPS], st[_FIRST], st[_NEED_HB] = occ, head, drops, first, need_hb
-    st[_TOTAL], st[_NPEND], st[_T], st[_LAST_DROP], st[_CREDIT] = total, npend, t, last_drop, credit
-    return n_out
-
-
 # --- the event-driven model --------------------------------------------------------------------
 class CaptureModel:
     """Event-driven, bit-exact model of the capture core.
@@ -517,7 +178,7 @@ class CaptureModel:
         self.armed = False
 
     # -- configuration ---------------------------------------------------------------------
-    def _check_registers(self, values: dict) -> dict[str, int]:
+    def _check_registers(self, values: Mapping[str, int]) -> dict[str, int]:
         out = {n: r.reset for n, r in self._regs.items() if r.access != "R"}
         for name, v in values.items():
             if name not in self._regs or self._regs[name].access == "R":
@@ -525,7 +186,8 @@ class CaptureModel:
             out[name] = self._regs[name].check(v)
         return out
 
-    def arm(self, registers: dict | None = None, initial_levels: Sequence[int] = ()) -> None:
+    def arm(self, registers: Mapping[str, int] | None = None,
+            initial_levels: Sequence[int] = ()) -> None:
         """Arm the core: reset counters and FIFO, load the preload, queue header and heartbeat."""
         cfg = self.config
         vals = self._check_registers(registers or {})
@@ -534,15 +196,15 @@ class CaptureModel:
         lv = list(initial_levels) or [0] * cfg.n_digital
         if len(lv) != cfg.n_digital:
             raise StimulusError(f"initial_levels: {len(lv)} levels for {cfg.n_digital} channels")
-        self.preload = vals["TimestampPreload"] & W.TIMESTAMP_MASK
+        self.preload: int = vals["TimestampPreload"] & W.TIMESTAMP_MASK
         self.filt = [np.array([int(bool(v)), int(bool(v)), -1, 0, -1, 0], np.int64) for v in lv]
         self.hb_last = -(1 << 62)
         self.an_last = -(1 << 62)
         self.now = 0
-        st = np.zeros(_ST_SIZE, np.int64)
-        st[_PRELOAD] = self.preload
-        st[_LAST_DROP] = -1
-        st[_CREDIT] = -1
+        st = np.zeros(ST_SIZE, np.int64)
+        st[ST_PRELOAD] = self.preload
+        st[ST_LAST_DROP] = -1
+        st[ST_CREDIT] = -1
         self.st = st
         self.fifo = np.zeros(cfg.fifo_depth, np.uint64)
         self.pend_w = np.zeros(cfg.n_sources, np.uint64)
@@ -569,11 +231,11 @@ class CaptureModel:
         if name == "Armed":
             return int(self.armed)
         if name == "DroppedEvents":
-            return int(self.st[_TOTAL])
+            return int(self.st[ST_TOTAL])
         if name == "OverflowSticky":
-            return int(self.st[_LAST_DROP] >= 0 and self.st[_LAST_DROP] >= self.last_clear)
+            return int(self.st[ST_LAST_DROP] >= 0 and self.st[ST_LAST_DROP] >= self.last_clear)
         if name == "FifoLevel":
-            return int(self.st[_OCC])
+            return int(self.st[ST_OCC])
         if name == "Timestamp":
             return (self.preload + self.now) & W.TIMESTAMP_MASK
         if name in LIVE_REGISTERS:
@@ -583,12 +245,15 @@ class CaptureModel:
         return self._regs[name].reset
 
     # -- event generation --------------------------------------------------------------------
-    def fire_ticks(self, until: int) -> np.ndarray:
+    def fire_ticks(self, until: int) -> IntArray:
         """Cycles in [now, until) at which analog samples will be taken (no state change)."""
-        f, _ = _periodic_fires(self.an_last, self.now, until, *self.schedule.arrays("AnalogPeriodTicks"))
+        f: IntArray
+        f, _ = periodic_fires(self.an_last, self.now, until,
+                              *self.schedule.arrays("AnalogPeriodTicks"))
         return f
 
-    def _events(self, until: int, digital: Sequence[np.ndarray], analog: Sequence[AnalogSource]):
+    def _events(self, until: int, digital: Sequence[np.ndarray],
+                analog: Sequence[AnalogSource]) -> Events:
         """Events of cycles [now, until) as one cycle-sorted run per source.
 
         Returns (src_off, cycle, word): source s owns [src_off[s], src_off[s+1])."""
@@ -604,12 +269,13 @@ class CaptureModel:
         # heartbeats: unconditional at cycle 0, then by the period register
         if t0 == 0 and until > 0:
             self.hb_last = 0
-            f, self.hb_last = _periodic_fires(0, 1, until, *self.schedule.arrays("HeartbeatPeriodTicks"))
+            f, self.hb_last = periodic_fires(0, 1, until,
+                                             *self.schedule.arrays("HeartbeatPeriodTicks"))
             hbt = np.concatenate((np.zeros(1, np.int64), f))
         else:
-            hbt, self.hb_last = _periodic_fires(self.hb_last, t0, until,
+            hbt, self.hb_last = periodic_fires(self.hb_last, t0, until,
                                                 *self.schedule.arrays("HeartbeatPeriodTicks"))
-        runs[1] = (hbt, W.encode_heartbeat((pre + hbt) & _T_MASK))
+        runs[1] = (hbt, W.encode_heartbeat((pre + hbt) & T_MASK))
         g = self.schedule.arrays("GlitchFilterTicks")
         en = self.schedule.arrays("ChannelEnable")
         md = self.schedule.arrays("EdgeMode")
@@ -618,15 +284,15 @@ class CaptureModel:
             if chg.size and (chg[0] < t0 or chg[-1] >= until or np.any(np.diff(chg) <= 0)):
                 raise StimulusError(f"digital[{ch}]: change cycles must be strictly increasing "
                                     f"and within [{t0}, {until})")
-            acc, lev, tsc, sq = _digital_events(chg, self.filt[ch], until, t0, ch, *g, *en, *md)
-            runs[2 + ch] = (acc, _edge_words(ch, lev, sq, (pre + tsc) & _T_MASK))
+            acc, lev, tsc, sq = digital_events(chg, self.filt[ch], until, t0, ch, *g, *en, *md)
+            runs[2 + ch] = (acc, edge_words(ch, lev, sq, (pre + tsc) & T_MASK))
         if cfg.n_analog:
-            fires, self.an_last = _periodic_fires(self.an_last, t0, until,
+            fires, self.an_last = periodic_fires(self.an_last, t0, until,
                                                   *self.schedule.arrays("AnalogPeriodTicks"))
-            full = (pre + fires) & _T_MASK
+            full = (pre + fires) & T_MASK
             ae_t, ae_v = self.schedule.arrays("AnalogEnable")
             one_mask = ae_t.size == 1
-            ae = None if one_mask else ae_v[np.searchsorted(ae_t, fires, side="right") - 1]
+            ae = ae_v[:0] if one_mask else ae_v[np.searchsorted(ae_t, fires, side="right") - 1]
             for m in range(cfg.n_analog):
                 if one_mask:
                     sel = slice(None) if (ae_v[0] >> m) & 1 else slice(0, 0)
@@ -645,7 +311,7 @@ class CaptureModel:
                     if codes.shape != fm.shape:
                         raise StimulusError(f"analog[{m}]: the callable returned {codes.shape[0]} "
                                             f"codes for {fm.size} sample cycles")
-                runs[2 + cfg.n_digital + m] = (fm, _analog_words(m, codes, tm))
+                runs[2 + cfg.n_digital + m] = (fm, analog_words(m, codes, tm))
         empty = (e64, np.empty(0, np.uint64))
         runs = [r if r is not None else empty for r in runs]
         off = np.zeros(cfg.n_sources + 1, np.int64)
@@ -670,37 +336,38 @@ class CaptureModel:
         ev = self._events(until, digital, analog)
         return self._run_arbiter(until, ev, blocked, credit, stop_when_empty=False)
 
-    def _run_arbiter(self, until, ev, blocked, credit, stop_when_empty):
+    def _run_arbiter(self, until: int, ev: Events, blocked: np.ndarray | None,
+                     credit: int | None, stop_when_empty: bool) -> WordArray:
         b = blocked_intervals(blocked)
-        self.st[_T] = self.now
-        self.st[_CREDIT] = -1 if credit is None else max(int(credit), 0)
+        self.st[ST_T] = self.now
+        self.st[ST_CREDIT] = -1 if credit is None else max(int(credit), 0)
         # delivered <= FIFO content + pending + every event, plus one overflow record each
-        cap = int(self.st[_OCC]) + self.config.n_sources + 3 * ev[1].size + 4
+        cap = int(self.st[ST_OCC]) + self.config.n_sources + 3 * ev[1].size + 4
         out = np.empty(cap, np.uint64)
-        n = _arbiter(until, ev[0], ev[1], ev[2], np.ascontiguousarray(b[:, 0]),
+        n = arbiter(until, ev[0], ev[1], ev[2], np.ascontiguousarray(b[:, 0]),
                      np.ascontiguousarray(b[:, 1]), self.st, self.fifo, self.pend_w, self.pend_v,
                      out, 1, stop_when_empty)
-        self.now = int(self.st[_T]) if not stop_when_empty else self.now
+        self.now = int(self.st[ST_T]) if not stop_when_empty else self.now
         return out[:n]
 
     def drain(self, blocked: np.ndarray | None = None, max_cycles: int = 1 << 40) -> np.ndarray:
         """Disarm and let the output drain: pending events, any overflow record and the FIFO
         are delivered (no new events). Returns the delivered words."""
         e = np.empty(0, np.int64)
-        self.st[_T] = self.now
+        self.st[ST_T] = self.now
         off = np.zeros(self.config.n_sources + 1, np.int64)
         out = self._run_arbiter(self.now + max_cycles, (off, e, np.empty(0, np.uint64)),
                                 blocked, None, stop_when_empty=True)
-        self.now = int(self.st[_T])
+        self.now = int(self.st[ST_T])
         self.armed = False
         return out
 
     @property
-    def state_summary(self) -> dict:
+    def state_summary(self) -> dict[str, int]:
         """Counters for status displays and tests."""
-        return {"cycle": self.now, "fifo_level": int(self.st[_OCC]),
-                "pending": int(self.st[_NPEND]), "dropped_total": int(self.st[_TOTAL]),
-                "drops_unreported": int(self.st[_DROPS])}
+        return {"cycle": self.now, "fifo_level": int(self.st[ST_OCC]),
+                "pending": int(self.st[ST_NPEND]), "dropped_total": int(self.st[ST_TOTAL]),
+                "drops_unreported": int(self.st[ST_DROPS])}
 
     def run(self, stimulus: Stimulus, drain: bool = True) -> np.ndarray:
         """Arm, run ``stimulus.n_cycles`` cycles, then (by default) disarm and drain.
@@ -776,14 +443,18 @@ def simulate_cycles(config: CoreConfig, stimulus: Stimulus, drain: bool = True) 
         # 2. one write into the FIFO, decided on the occupancy at the start of the cycle
         w = None
         if need_hb:
-            w = int(W.encode_heartbeat(T)); need_hb = False
+            w = int(W.encode_heartbeat(T))
+            need_hb = False
         elif drops > 0:
             if occ <= D - 2:
-                w = int(W.encode_overflow(drops, first)); drops = 0; need_hb = True
+                w = int(W.encode_overflow(drops, first))
+                drops = 0
+                need_hb = True
         elif occ < D:
             for s in range(cfg.n_sources):
                 if pend[s] is not None:
-                    w = pend[s]; pend[s] = None
+                    w = pend[s]
+                    pend[s] = None
                     break
         if w is not None:
             fifo.append(w)

@@ -23,13 +23,16 @@ from orbitrig.fpga.errors import RigFileError
 _NUM = (int, float)
 
 
+_TYPE_NAMES: dict[object, str] = {bool: "a boolean", int: "an integer", float: "a number",
+                                  str: "a string"}
+
+
 def _typename(t: object) -> str:
-    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string"}.get(
-        t, str(t))  # type: ignore[arg-type]
+    return _TYPE_NAMES.get(t, str(t))
 
 
-def _take(table: dict, spec: dict[str, tuple[type, Any]], where: str,
-          extra: set[str] | None = None) -> tuple[dict, dict]:
+def _take(table: dict[str, Any], spec: dict[str, tuple[type, Any]], where: str,
+          extra: set[str] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """Check a TOML table against a field spec; returns (known values, extra values)."""
     if not isinstance(table, dict):
         raise RigFileError(f"{where}: expected a table")
@@ -159,7 +162,8 @@ class Bearing:
     def fault_order(self, ring: str) -> float:
         """Order of the shocks from a localised defect on the ``inner`` or ``outer`` ring."""
         if ring not in ("inner", "outer"):
-            raise RigFileError(f"bearing '{self.name}': defect ring must be inner or outer, got '{ring}'")
+            raise RigFileError(f"bearing '{self.name}': defect ring must be inner or outer, "
+                               f"got '{ring}'")
         return self.orders()["bpfi" if ring == "inner" else "bpfo"]
 
 
@@ -179,7 +183,7 @@ def _spec(cls: type) -> dict[str, tuple[type, Any]]:
             for f in fields(cls)}
 
 
-def _lenient_keys(doc: dict, extra_keys: dict[str, set[str]]) -> dict[str, set[str]]:
+def _lenient_keys(doc: dict[str, Any], extra_keys: dict[str, set[str]]) -> dict[str, set[str]]:
     out = {k: set(v) for k, v in extra_keys.items()}
     for sec, val in doc.items():
         keys = out.setdefault(sec, set())
@@ -206,7 +210,7 @@ class Rig:
     drive: Drive | None = None
     source: str = "<rig>"
     text: str = ""
-    extra: dict = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
 
     # -- loading ---------------------------------------------------------------------------
     @classmethod
@@ -237,7 +241,7 @@ class Rig:
         return cls.from_dict(doc, source, text, extra_keys, lenient)
 
     @classmethod
-    def from_dict(cls, doc: dict, source: str = "<rig>", text: str = "",
+    def from_dict(cls, doc: dict[str, Any], source: str = "<rig>", text: str = "",
                   extra_keys: dict[str, set[str]] | None = None, lenient: bool = False) -> Rig:
         """Validate an already-parsed TOML document."""
         extra_keys = dict(extra_keys or {})
@@ -297,12 +301,14 @@ class Rig:
         self._unique("probe channel", [x.channel for x in self.probes])
         for x in self.sensors:
             if not 0 <= x.channel < 16:
-                raise RigFileError(f"{s}: [[sensor]] '{x.name}'.channel must be 0..15, got {x.channel}")
+                raise RigFileError(f"{s}: [[sensor]] '{x.name}'.channel must be 0..15, "
+                                   f"got {x.channel}")
             if x.interpolation < 1:
                 raise RigFileError(f"{s}: [[sensor]] '{x.name}'.interpolation must be >= 1")
-        for x in self.probes:
-            if not 0 <= x.channel < 4:
-                raise RigFileError(f"{s}: [[probe]] '{x.name}'.channel must be 0..3, got {x.channel}")
+        for p in self.probes:
+            if not 0 <= p.channel < 4:
+                raise RigFileError(f"{s}: [[probe]] '{p.name}'.channel must be 0..3, "
+                                   f"got {p.channel}")
         c = self.capture
         if c.edge_mode not in ("rising", "falling", "both"):
             raise RigFileError(f"{s}: [capture].edge_mode must be rising, falling or both, "
@@ -330,10 +336,11 @@ class Rig:
             if not 0 < b.element_diameter_m < b.pitch_diameter_m:
                 raise RigFileError(f"{where}: need 0 < element_diameter_m < pitch_diameter_m")
             if not 0 <= b.contact_angle_deg < 90 or b.clearance_m < 0:
-                raise RigFileError(f"{where}: contact_angle_deg 0..90 and clearance_m >= 0 required")
+                raise RigFileError(f"{where}: contact_angle_deg 0..90 and clearance_m >= 0 "
+                                   "required")
         self._unique("bearing", [b.name for b in self.bearings])
 
-    def _unique(self, what: str, items: list) -> None:
+    def _unique(self, what: str, items: list[object]) -> None:
         seen = set()
         for x in items:
             if x in seen:
@@ -388,11 +395,12 @@ class Rig:
             "EdgeMode": edge_mode,
             "GlitchFilterTicks": c.glitch_filter_ticks,
             "AnalogEnable": an,
-            "AnalogPeriodTicks": int(round(c.clock_hz / c.analog_rate_hz)) if c.analog_rate_hz else 0,
+            "AnalogPeriodTicks": (int(round(c.clock_hz / c.analog_rate_hz))
+                                  if c.analog_rate_hz else 0),
             "HeartbeatPeriodTicks": int(round(c.heartbeat_period_s * c.clock_hz)),
         }
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Plain-data form (for JSON reports)."""
         return {"encoder": asdict(self.encoder), "sensor": [asdict(x) for x in self.sensors],
                 "probe": [asdict(x) for x in self.probes], "capture": asdict(self.capture),

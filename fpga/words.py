@@ -5,12 +5,15 @@ Encoders are vectorised numpy; :func:`decode` and :class:`StreamDecoder` run one
 to full 64-bit ticks, and locates every invalid word and every anomaly (missing edges,
 non-monotonic timestamps, stalls, overflow records). Bad words never raise: they are counted
 and their positions returned. Used by the reference model, the emulator, the host and the HDL
-tests; there is no second copy of this format anywhere.
+tests; there is no second copy of this format anywhere. It is longer than the other modules on
+purpose: the layout below, its encoders, the decoder and the decoder's compiled passes are one
+definition of the format, read and changed together.
 
 Layout (bit 63 is the most significant)::
 
     [63:60] tag
-    HEADER    1  [59:56] major [55:52] minor [51:47] n_digital [46:43] n_analog [42:11] clock_hz [10:0] 0
+    HEADER    1  [59:56] major [55:52] minor [51:47] n_digital [46:43] n_analog
+                 [42:11] clock_hz [10:0] 0
     EDGE      2  [59:56] channel [55] level [54:40] seq (15 bit) [39:0] t40
     ANALOG    3  [59:56] channel [55:40] code (16 bit, two's complement) [39:0] t40
     OVERFLOW  4  [59:36] dropped count (24 bit, saturating) [35:0] t36 of the first dropped event
@@ -22,11 +25,23 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any
 
 import numba
 import numpy as np
+import numpy.typing as npt
 
 from orbitrig.fpga.errors import DecodeError
+
+WordArray = npt.NDArray[np.uint64]
+IntArray = npt.NDArray[np.int64]
+IntLike = int | np.integer[Any]
+# decoded edge ticks, levels, sequence numbers; analog ticks, codes (flat, by channel)
+Buffers = tuple[IntArray, npt.NDArray[np.uint8], npt.NDArray[np.uint16], IntArray,
+                npt.NDArray[np.int16]]
+# one segment's view: next edge index per channel, edge buffers, next analog index, analog buffers
+SegmentOut = tuple[IntArray, IntArray, npt.NDArray[np.uint8], npt.NDArray[np.uint16], IntArray,
+                   IntArray, npt.NDArray[np.int16]]
 
 # --- format constants -------------------------------------------------------------------------
 FORMAT_MAJOR = 1
@@ -89,31 +104,37 @@ def encode_header(n_digital: int, n_analog: int, clock_hz: int,
 
 
 def encode_edges(channel: object, level: object, seq: object, tick: object) -> np.ndarray:
-    """EDGE words: channel 0..15, level after the edge (0/1), sequence number, tick (full or short)."""
+    """EDGE words: channel 0..15, level after the edge (0/1), sequence number, tick (full or
+    short)."""
     ch, lv, sq, tk = (_u64(x) for x in (channel, level, seq, tick))
-    return ((_U64(TAG_EDGE) << _U64(60)) | ((ch & _U64(0xF)) << _U64(56))
-            | ((lv & _U64(1)) << _U64(55)) | ((sq & _U64(SEQ_MASK)) << _U64(40))
-            | (tk & _U64(EVENT_TS_MASK)))
+    out: WordArray = ((_U64(TAG_EDGE) << _U64(60)) | ((ch & _U64(0xF)) << _U64(56))
+                      | ((lv & _U64(1)) << _U64(55)) | ((sq & _U64(SEQ_MASK)) << _U64(40))
+                      | (tk & _U64(EVENT_TS_MASK)))
+    return out
 
 
 def encode_analog(channel: object, code: object, tick: object) -> np.ndarray:
     """ANALOG words: channel 0..15, 16-bit code (int16 or uint16), tick (full or short)."""
     ch, tk = _u64(channel), _u64(tick)
     cd = (np.asarray(code).astype(np.int64) & 0xFFFF).astype(np.uint64)
-    return ((_U64(TAG_ANALOG) << _U64(60)) | ((ch & _U64(0xF)) << _U64(56))
-            | (cd << _U64(40)) | (tk & _U64(EVENT_TS_MASK)))
+    out: WordArray = ((_U64(TAG_ANALOG) << _U64(60)) | ((ch & _U64(0xF)) << _U64(56))
+                      | (cd << _U64(40)) | (tk & _U64(EVENT_TS_MASK)))
+    return out
 
 
 def encode_overflow(count: object, first_tick: object) -> np.ndarray:
     """OVERFLOW words: dropped-event count (saturated to 24 bits) and first dropped tick."""
     c = np.minimum(np.asarray(count).astype(np.int64), COUNT_MAX).astype(np.uint64)
     tk = _u64(first_tick)
-    return (_U64(TAG_OVERFLOW) << _U64(60)) | (c << _U64(36)) | (tk & _U64(OVERFLOW_TS_MASK))
+    out: WordArray = ((_U64(TAG_OVERFLOW) << _U64(60)) | (c << _U64(36))
+                      | (tk & _U64(OVERFLOW_TS_MASK)))
+    return out
 
 
 def encode_heartbeat(tick: object) -> np.ndarray:
     """HEARTBEAT words carrying the full 60-bit timestamp."""
-    return (_U64(TAG_HEARTBEAT) << _U64(60)) | (_u64(tick) & _U64(TIMESTAMP_MASK))
+    out: WordArray = (_U64(TAG_HEARTBEAT) << _U64(60)) | (_u64(tick) & _U64(TIMESTAMP_MASK))
+    return out
 
 
 def tags(words: np.ndarray) -> np.ndarray:
@@ -154,8 +175,9 @@ class Table:
     columns: dict[str, np.ndarray]
 
     def __getattr__(self, name: str) -> np.ndarray:
+        columns: dict[str, np.ndarray] = self.__dict__["columns"]
         try:
-            return self.__dict__["columns"][name]
+            return columns[name]
         except KeyError as exc:
             raise AttributeError(name) from exc
 
@@ -176,7 +198,7 @@ class Decoded:
     headers: Table             # pos, major, minor, n_digital, n_analog, clock_hz
     invalid: np.ndarray        # positions of invalid words (int64)
     anomalies: Table           # kind, channel, pos, tick_start, tick_end, count
-    extra: dict = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_invalid(self) -> int:
@@ -221,7 +243,7 @@ def new_state(heartbeat_period_ticks: int = 0) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _histogram(words, lo, hi, hist):
+def _histogram(words: WordArray, lo: int, hi: int, hist: IntArray) -> int:
     """Pass 1: histogram of the top byte (tag << 4 | channel) over words[lo:hi]; four tables
     break the store-to-load dependency of consecutive equal keys. Returns the index of the
     last valid header word in the range (-1: none)."""
@@ -257,7 +279,7 @@ def _histogram(words, lo, hi, hist):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _extend(anchor, short, bits):
+def _extend(anchor: np.int64, short: np.int64, bits: int) -> np.int64:
     """Full tick nearest to `anchor` whose low `bits` bits equal `short`."""
     mod = np.int64(1) << bits
     half = mod >> 1
@@ -268,7 +290,8 @@ def _extend(anchor, short, bits):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _put(buf, n, kind, ch, pos, t0, t1, count):
+def _put(buf: IntArray, n: int, kind: int, ch: IntLike, pos: IntLike, t0: IntLike, t1: IntLike,
+         count: IntLike) -> int:
     buf[n, 0] = kind
     buf[n, 1] = ch
     buf[n, 2] = pos
@@ -279,8 +302,12 @@ def _put(buf, n, kind, ch, pos, t0, t1, count):
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode(words, lo, hi, state, e_pos, e_tick, e_level, e_seq, a_pos, a_tick, a_code,
-            hb_pos, hb_tick, ov, hd, inv_pos, an, cnt, firsts):
+def _decode(words: WordArray, lo: int, hi: int, state: IntArray, e_pos: IntArray,
+            e_tick: IntArray, e_level: npt.NDArray[np.uint8], e_seq: npt.NDArray[np.uint16],
+            a_pos: IntArray, a_tick: IntArray, a_code: npt.NDArray[np.int16],
+            hb_pos: IntArray, hb_tick: IntArray,
+            ov: IntArray, hd: IntArray, inv_pos: IntArray, an: IntArray, cnt: IntArray,
+            firsts: IntArray) -> int:
     """Pass 2: decode words[lo:hi] into preallocated arrays.
 
     e_pos/a_pos: next write index per channel (updated). Counters cnt = [heartbeats,
@@ -447,7 +474,8 @@ def _as_words(data: object) -> np.ndarray:
             return np.asarray(data, dtype=np.uint64).reshape(-1)
         except (OverflowError, ValueError, TypeError) as exc:
             raise DecodeError(f"words must be unsigned 64-bit integers: {exc}") from None
-    raise DecodeError(f"words must be a uint64 array, list of ints, or bytes; got {type(data).__name__}")
+    raise DecodeError("words must be a uint64 array, list of ints, or bytes; "
+                      f"got {type(data).__name__}")
 
 
 _ANOMALY_COLS = ("kind", "channel", "pos", "tick_start", "tick_end", "count")
@@ -481,7 +509,7 @@ class _Segment:
         self.firsts = np.full(32, -1, np.int64)
         self.an_parts: list[np.ndarray] = []
 
-    def run(self, words, lo, hi, state, out) -> None:
+    def run(self, words: WordArray, lo: int, hi: int, state: IntArray, out: SegmentOut) -> None:
         e_pos, e_tick, e_level, e_seq, a_pos, a_tick, a_code = out
         i = lo
         while True:
@@ -496,8 +524,9 @@ class _Segment:
     def anomalies(self) -> np.ndarray:
         return np.concatenate(self.an_parts) if self.an_parts else np.empty((0, 6), np.int64)
 
-    def take(self, name: str, k: int) -> np.ndarray:
-        return getattr(self, name)[:int(self.cnt[k])]
+    def take(self, name: str, k: int) -> IntArray:
+        buf: IntArray = getattr(self, name)
+        return buf[:int(self.cnt[k])]
 
 
 def _split_point(words: np.ndarray) -> int:
@@ -527,14 +556,14 @@ def _decode_chunk(words: np.ndarray, state: np.ndarray) -> Decoded:
     if split and segs[1].n_header:
         # a re-arm in the second half: its header resets history; decode sequentially
         split, bounds, segs = 0, [(0, n)], [_Segment(hists[0] + hists[1])]
-    e_cnt = sum(sg.n_edge for sg in segs)
-    a_cnt = sum(sg.n_analog for sg in segs)
+    e_cnt = np.sum([sg.n_edge for sg in segs], axis=0)
+    a_cnt = np.sum([sg.n_analog for sg in segs], axis=0)
     e_off = np.concatenate(([0], np.cumsum(e_cnt)[:-1])).astype(np.int64)
     a_off = np.concatenate(([0], np.cumsum(a_cnt)[:-1])).astype(np.int64)
     ne, na = int(e_cnt.sum()), int(a_cnt.sum())
-    bufs = (np.empty(ne, np.int64), np.empty(ne, np.uint8), np.empty(ne, np.uint16),
-            np.empty(na, np.int64), np.empty(na, np.int16))
-    outs = [(e_off.copy(), *bufs[:3], a_off.copy(), *bufs[3:])]
+    bufs: Buffers = (np.empty(ne, np.int64), np.empty(ne, np.uint8), np.empty(ne, np.uint16),
+                     np.empty(na, np.int64), np.empty(na, np.int16))
+    outs: list[SegmentOut] = [(e_off.copy(), *bufs[:3], a_off.copy(), *bufs[3:])]
     pos0 = int(state[_S_POS])
     if split:
         st2 = new_state(int(state[_S_HB_PERIOD]))
@@ -599,7 +628,8 @@ def _header_context(words: np.ndarray, last: int, state: np.ndarray) -> tuple[in
     return (w >> 47) & 0x1F, (w >> 43) & 0xF
 
 
-def _compact(segs, outs, e_off, a_off, bufs) -> tuple[np.ndarray, np.ndarray]:
+def _compact(segs: list[_Segment], outs: list[SegmentOut], e_off: IntArray, a_off: IntArray,
+             bufs: Buffers) -> tuple[IntArray, IntArray]:
     """Close the gap left where segment 1 wrote fewer words than pass 1 counted (words of an
     invalid channel); returns the per-channel counts."""
     counts = []
@@ -618,7 +648,9 @@ def _compact(segs, outs, e_off, a_off, bufs) -> tuple[np.ndarray, np.ndarray]:
     return counts[0], counts[1]
 
 
-def _join(words, split, st1, st2, segs, outs, bufs, state, e_lo, a_lo) -> np.ndarray:
+def _join(words: WordArray, split: int, st1: IntArray, st2: IntArray, segs: list[_Segment],
+          outs: list[SegmentOut], bufs: Buffers, state: IntArray, e_lo: IntArray,
+          a_lo: IntArray) -> IntArray:
     """Make two independently decoded segments equal one sequential decode.
 
     st1 is the state after segment 1, st2 after segment 2 (which started fresh at the split
@@ -750,7 +782,7 @@ def merge(parts: list[Decoded]) -> Decoded:
     chans_e = sorted({c for p in parts for c in p.edges})
     chans_a = sorted({c for p in parts for c in p.analog})
 
-    def cat(arrs: list[np.ndarray], dtype: object) -> np.ndarray:
+    def cat(arrs: list[np.ndarray], dtype: npt.DTypeLike) -> np.ndarray:
         return np.concatenate(arrs) if arrs else np.empty(0, dtype)
 
     edges = {c: Edges(*(cat([getattr(p.edges[c], f) for p in parts if c in p.edges], d)

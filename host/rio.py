@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import asdict, dataclass
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from collections.abc import Mapping
 from typing import Any
@@ -77,7 +77,7 @@ def parse_resource(resource: str) -> tuple[str, str]:
     return scheme, target
 
 
-def backends() -> dict[str, Any]:
+def backends() -> dict[str, EntryPoint]:
     """The registered resource backends (entry points of ``orbitrig.resources``) by name."""
     return {ep.name.lower(): ep for ep in entry_points(group=RESOURCE_GROUP)}
 
@@ -174,7 +174,7 @@ def _relative_to_rig(rig: Rig, path: str) -> Path:
 
 
 def _open_backend(resource: str, backend: str, target: str, bitfile: str | Path | None,
-                  options: dict) -> Any:
+                  options: dict[str, Any]) -> FpgaSession:
     eps = backends()
     ep = eps.get(backend)
     if ep is None:
@@ -187,7 +187,9 @@ def _open_backend(resource: str, backend: str, target: str, bitfile: str | Path 
                             f"loaded ({type(exc).__name__}: {exc}); reinstall orbitrig "
                             "(pip install -e .)") from None
     try:
-        return factory(target, bitfile=None if bitfile is None else str(bitfile), **options)
+        session: FpgaSession = factory(target, bitfile=None if bitfile is None else str(bitfile),
+                                       **options)
+        return session
     except OrbitrigError:
         raise
     except TypeError as exc:
@@ -200,7 +202,7 @@ def _open_backend(resource: str, backend: str, target: str, bitfile: str | Path 
 
 def bitfile_signature(path: str | Path) -> str:
     """The signature of a ``.lvbitx`` bitfile (upper-case hex), parsed without NI drivers."""
-    return _load_bitfile(Path(path)).signature
+    return str(_load_bitfile(Path(path)).signature)
 
 
 def _load_bitfile(path: Path) -> Any:
@@ -220,7 +222,7 @@ def _load_bitfile(path: Path) -> Any:
 
 
 def _open_rio(resource: str, bitfile: str | Path | None, rig: Rig | None,
-              options: dict) -> tuple[Any, str]:
+              options: dict[str, Any]) -> tuple[FpgaSession, str]:
     if bitfile is None or str(bitfile) == "":
         raise ResourceError(f"{resource}: a real board needs its bitfile: set [capture] bitfile "
                             "in the rig file or pass --bitfile FILE.lvbitx")
@@ -251,14 +253,16 @@ def _open_rio(resource: str, bitfile: str | Path | None, rig: Rig | None,
 
 def check_signature(signature: str, rig: Rig | None, what: str) -> None:
     """Compare a bitfile signature with the rig's ``[capture] signature`` (when that is set)."""
-    want = rig.capture.signature if rig is not None else ""
-    if want and signature.strip().upper() != want.strip().upper():
+    if rig is None or not rig.capture.signature:
+        return
+    want = rig.capture.signature
+    if signature.strip().upper() != want.strip().upper():
         raise FirmwareError(f"{what}: bitfile signature {signature or '(none)'} does not match "
                             f"[capture] signature {want} of {rig.source}: load the bitfile the rig "
                             "was set up with, or correct the rig file")
 
 
-def _read(session: Any, name: str, resource: str) -> int:
+def _read(session: FpgaSession, name: str, resource: str) -> int:
     try:
         return int(session.registers[name].read())
     except KeyError:
@@ -266,7 +270,7 @@ def _read(session: Any, name: str, resource: str) -> int:
                             "orbitrig capture core; load the orbitrig bitfile") from None
 
 
-def check_firmware(session: Any, resource: str, rig: Rig | None,
+def check_firmware(session: FpgaSession, resource: str, rig: Rig | None,
                    signature: str = "") -> FirmwareInfo:
     """Read and check the firmware identity, version, clock and channel counts (reads only)."""
     fid = _read(session, "FirmwareId", resource)
