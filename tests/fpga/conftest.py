@@ -18,7 +18,8 @@ def random_stimulus(rng: np.random.Generator, n_cycles: int = 3000, n_digital: i
     cfg = CoreConfig(n_digital, n_analog, 80_000_000, d)
     dig = [np.unique(rng.integers(0, n_cycles, rng.integers(0, 80))) for _ in range(n_digital)]
     an = [AnalogInput(np.arange(0, n_cycles, 7),
-                      rng.integers(-32768, 32768, len(range(0, n_cycles, 7)))) for _ in range(n_analog)]
+                      rng.integers(-32768, 32768, len(range(0, n_cycles, 7))))
+          for _ in range(n_analog)]
     ready = rng.random(n_cycles + 200) < rng.choice([0.2, 0.5, 0.9, 1.0])
     regs = {"GlitchFilterTicks": int(rng.integers(0, 6)),
             "AnalogPeriodTicks": int(rng.integers(0, 40)),

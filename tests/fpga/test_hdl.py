@@ -1,11 +1,12 @@
 """The VHDL capture core (``fpga/hdl``) against the reference model, simulated in GHDL through
 cocotb, plus a synthesis check of the top levels.
 
-Each build below is simulated with the cocotb tests of ``tests/fpga/hdl_cocotb/hdl_equivalence.py``:
-the words the core delivers must equal ``orbitrig.fpga.model.CaptureModel(config).run(stimulus)`` bit for
-bit. Mutated cores (a deliberate one-token bug each) must fail the same tests, which shows the
-comparison can fail. Without GHDL or cocotb these tests skip, unless ``ORBITRIG_REQUIRE_HDL=1``
-(set by ``.ci/run``), where they fail instead.
+Each build below is simulated with the cocotb tests of
+``tests/fpga/hdl_cocotb/hdl_equivalence.py``: the words the core delivers must equal
+``orbitrig.fpga.model.CaptureModel(config).run(stimulus)`` bit for bit. Mutated cores (a
+deliberate one-token bug each) must fail the same tests, which shows the comparison can fail.
+Without GHDL or cocotb these tests skip, unless ``ORBITRIG_REQUIRE_HDL=1`` (set by ``.ci/run``),
+where they fail instead.
 """
 
 from __future__ import annotations
@@ -159,7 +160,8 @@ MUTANTS = {
                       "cnt_next > unsigned(glitch_ticks)"),
     # edges timestamped one tick off (the synchroniser latency not compensated exactly)
     "timestamp_late": ("orbitrig_edge_channel.vhd",
-                       "tc_next <= t_prev2_40 when", "tc_next <= t_prev2_40 xor x\"0000000001\" when"),
+                       "tc_next <= t_prev2_40 when",
+                       "tc_next <= t_prev2_40 xor x\"0000000001\" when"),
     # the change detector comparing y(t) with the first flop instead of y(t-1)
     "one_flop_sync": ("orbitrig_edge_channel.vhd", "level_d <= sync2;", "level_d <= sync1;"),
     # the overflow record written with only one free slot
@@ -169,7 +171,8 @@ MUTANTS = {
     "heartbeat_counted": ("orbitrig_capture_core.vhd", "if s /= SRC_HEARTBEAT then",
                           "if true then"),
     # a word written into an empty FIFO read from the RAM before it is there
-    "no_bypass": ("orbitrig_word_fifo.vhd", "use_bypass <= '1' when wr_en = '1' and empty_after_pop",
+    "no_bypass": ("orbitrig_word_fifo.vhd",
+                  "use_bypass <= '1' when wr_en = '1' and empty_after_pop",
                   "use_bypass <= '0' when wr_en = '1' and empty_after_pop"),
     # a stale word presented in the arming cycle
     "valid_while_arming": ("orbitrig_capture_core.vhd", "fifo_occ /= 0 and start = '0'",

@@ -31,7 +31,8 @@ def test_example_rig_parses_and_configures_the_core(examples_dir):
 
 
 @pytest.mark.parametrize("text, match", [
-    (MINIMAL.replace("pole_pairs", "pole_pairz"), r"x\.toml: \[encoder\]: unknown key 'pole_pairz'"),
+    (MINIMAL.replace("pole_pairs", "pole_pairz"),
+     r"x\.toml: \[encoder\]: unknown key 'pole_pairz'"),
     (MINIMAL.replace("= 48", '= "48"'), r"\[encoder\]\.pole_pairs: expected an integer"),
     (MINIMAL + "[bogus]\n", r"unknown section \[bogus\]"),
     (MINIMAL.replace('name = "a"\n', ""), r"\[\[sensor\]\] #1: missing required key 'name'"),
@@ -46,7 +47,8 @@ def test_errors_name_file_section_and_key(text, match):
 
 
 def test_scenario_keys_pass_only_when_declared_or_lenient():
-    text = MINIMAL.replace("radius_m = 0.04", "radius_m = 0.04\nseed = 3") + "[run]\nduration_s = 1.0\n"
+    text = (MINIMAL.replace("radius_m = 0.04", "radius_m = 0.04\nseed = 3")
+            + "[run]\nduration_s = 1.0\n")
     with pytest.raises(RigFileError, match=r"unknown section \[run\]"):
         Rig.from_text(text, "s.toml")
     rig = Rig.from_text(text, "s.toml", extra_keys={"encoder": {"seed"}, "run": {"duration_s"}})

@@ -40,7 +40,7 @@ def rig_with(**capture: object) -> Rig:
     return Rig.from_text(text, str(RIG_PATH))
 
 
-class _EntryPoint:
+class FakeEntryPoint:
     def __init__(self, name: str, factory: object) -> None:
         self.name, self.value, self._factory = name, f"tests:{name}", factory
 
@@ -67,8 +67,8 @@ def fake_backend(monkeypatch: pytest.MonkeyPatch, rig: Rig):
 
     def backends() -> dict:
         eps = dict(real())
-        eps["fake"] = _EntryPoint("fake", factory)
-        eps["broken"] = _EntryPoint("broken", ImportError("No module named 'nowhere'"))
+        eps["fake"] = FakeEntryPoint("fake", factory)
+        eps["broken"] = FakeEntryPoint("broken", ImportError("No module named 'nowhere'"))
         return eps
 
     monkeypatch.setattr(rio, "backends", backends)

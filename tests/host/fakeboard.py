@@ -1,4 +1,5 @@
-"""A small test-only board with the nifpga Session shape, fed by ``orbitrig.fpga.model.CaptureModel``.
+"""A small test-only board with the nifpga Session shape, fed by the reference model
+(``orbitrig.fpga.model.CaptureModel``).
 
 It is an ``orbitrig.fpga.memory_board.MemoryBoard`` (registers and the ``Words`` FIFO with
 nifpga's semantics: ``read(0, 0)`` peeks, a read that cannot be satisfied in time raises

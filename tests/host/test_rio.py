@@ -7,10 +7,13 @@ import ctypes.util
 import nifpga
 import pytest
 
+from orbitrig.fpga.board import EmulatedBoard
+from orbitrig.fpga.memory_board import MemoryBoard
+from orbitrig.fpga.registers import register_map
 from orbitrig.host import rio
 from orbitrig.host.errors import FirmwareError, ResourceError
 from orbitrig.host.rio import open_session, parse_resource
-from tests.host.conftest import rig_with
+from tests.host.conftest import FakeEntryPoint, rig_with
 
 
 @pytest.mark.parametrize("name, expected", [
@@ -53,6 +56,7 @@ def test_open_fake_backend_reads_firmware(fake_backend, rig):
         fb = fake_backend[0]
         assert fb.target == "target.toml"
         assert board.emulated and board.rig is rig and board.truth is fb.truth
+        assert isinstance(fb, EmulatedBoard) and board.session is fb
         assert board.firmware.firmware_id == 0x4F524247
         assert board.firmware.version == "1.0.0"
         assert board.firmware.clock_hz == 80_000_000
@@ -60,6 +64,32 @@ def test_open_fake_backend_reads_firmware(fake_backend, rig):
         assert board.firmware.signature == "ABC123"
         assert fb.writes == []                  # checks only read
     assert fb.closed
+
+
+class _PlainBoard(MemoryBoard):
+    """A backend's session with only the Session shape (no rig, signature or truth)."""
+
+    def __init__(self) -> None:
+        self.values = {n: r.reset for n, r in register_map().items()}
+        super().__init__(self.values)
+
+    def read_register(self, name: str) -> int:
+        return self.values[name]
+
+    def write_register(self, name: str, value: int) -> None:
+        self.values[name] = int(value)
+
+
+def test_a_board_without_emulator_extras_opens_without_them(monkeypatch):
+    plain = _PlainBoard()
+    monkeypatch.setattr(rio, "backends",
+                        lambda: {"plain": FakeEntryPoint("plain", lambda target, **kw: plain)})
+    with open_session("plain:x") as board:
+        assert board.session is plain and not isinstance(plain, EmulatedBoard)
+        assert board.rig is None and board.truth is None and board.firmware.signature == ""
+        assert board.read("NumDigital") == 3
+        assert not hasattr(board, "values")         # nothing forwarded to the session
+    assert plain.closed
 
 
 @pytest.mark.parametrize("opts, words", [

@@ -15,6 +15,7 @@ import pytest
 from nifpga import status
 
 from orbitrig.fpga import words as W
+from orbitrig.fpga.board import EmulatedBoard
 from orbitrig.fpga.errors import RegisterError
 from orbitrig.fpga.registers import DMA_FIFO_NAME, FIRMWARE_ID
 from orbitrig.sim.emulated_session import EmulatedSession, open_session
@@ -123,6 +124,7 @@ def test_session_registers_and_fifo_behave_like_nifpga(paper) -> None:
     assert r["ClockHz"].read() == 80_000_000 and r["Armed"].read() == 0
     assert len(s.bitfile_signature) == 32 and s.bitfile_signature == s.bitfile_signature.upper()
     assert s.fpga_vi_state.name == "Running"
+    assert isinstance(s, EmulatedBoard) and s.truth is not None
     with pytest.raises(KeyError):
         r["NoSuchControl"]
     with pytest.raises(EmulatorError, match="FifoLevel is an indicator"):

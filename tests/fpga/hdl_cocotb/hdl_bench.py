@@ -1,4 +1,5 @@
-"""Drive the VHDL capture core with an ``orbitrig.fpga.model.Stimulus`` and collect the words it delivers.
+"""Drive the VHDL capture core with an ``orbitrig.fpga.model.Stimulus`` and collect the words it
+delivers.
 
 The mapping of stimulus cycles onto the simulated core is fpga/SPEC.md sections 2 and 4:
 cycle 0 is the first rising edge that samples ``arm = 1``; every port value for cycle t

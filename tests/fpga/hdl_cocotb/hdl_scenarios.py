@@ -2,8 +2,8 @@
 
 Every scenario is a function ``(config, rng) -> list[Stimulus]``; the stimuli of one scenario
 run back to back on the same simulated core (each one arms it afresh, so re-arming is exercised
-too). Pure numpy and ``orbitrig.fpga.model``: the pytest side imports this module without a simulator to
-check that each scenario really provokes what its name promises.
+too). Pure numpy and ``orbitrig.fpga.model``: the pytest side imports this module without a
+simulator to check that each scenario really provokes what its name promises.
 """
 
 from __future__ import annotations
