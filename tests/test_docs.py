@@ -1,6 +1,7 @@
 """The documentation stays true to the code and to itself: the CLI reference is what the parser
-says, the rig-file reference covers every key of the schema, every relative link (and its
-#anchor) resolves, the index reaches every page, and no page points outside the repository."""
+says, the rig-file and scenario references cover every key of their schemas, every relative link
+(and its #anchor) resolves, the index reaches every page, and no page points outside the
+repository."""
 
 from __future__ import annotations
 
@@ -60,6 +61,35 @@ def test_rig_file_reference_has_every_key(section, cls):
     body = text[start:end if end > 0 else None]
     for f in dataclasses.fields(cls):
         assert f"| `{f.name}` |" in body, f"docs/reference/rig-file.md {head} misses '{f.name}'"
+
+
+def _rows(text: str, head: str) -> str:
+    """The table rows of a reference page whose first cell starts with ``head``."""
+    return "\n".join(line for line in text.splitlines() if line.startswith(f"| `{head}"))
+
+
+def _named(key: str, text: str) -> bool:
+    return re.search(rf"(?<![\w.]){re.escape(key)}(?!\w)", text) is not None
+
+
+def test_scenario_reference_has_every_key():
+    from orbitrig.sim import scenario as S
+    from orbitrig.sim.faults import FAULT_KINDS
+    from orbitrig.sim.physics.params import PhysicsParams
+    text = (DOCS / "reference" / "scenario-file.md").read_text(encoding="utf-8")
+    sections = {"[run]": S.RUN_KEYS, "[motion]": S.MOTION_KEYS, "[defect]": S.DEFECT_KEYS,
+                "[encoder]": S.ENCODER_KEYS, "[[sensor]]": S.SENSOR_KEYS,
+                "[[probe]]": S.PROBE_KEYS, "[capture]": S.CAPTURE_KEYS}
+    sections.update({f"[faults.{kind}]": cls.keys for kind, cls in FAULT_KINDS.items()})
+    for head, keys in sections.items():
+        rows = _rows(text, head)
+        for key in keys:
+            assert _named(key, rows), f"docs/reference/scenario-file.md: {head} misses '{key}'"
+    physics = text[text.index("## `[physics]` keys"):]
+    for f in dataclasses.fields(PhysicsParams):
+        key = "disk" if f.name == "disks" else f.name
+        assert _named(key, physics) or f"[physics.{key}]" in physics, \
+            f"docs/reference/scenario-file.md: [physics] misses '{key}'"
 
 
 def _pages() -> list[Path]:
