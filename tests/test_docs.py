@@ -92,6 +92,18 @@ def test_scenario_reference_has_every_key():
             f"docs/reference/scenario-file.md: [physics] misses '{key}'"
 
 
+def test_campaign_reference_has_every_manifest_key():
+    from orbitrig.host import campaign_manifest as M
+    text = (DOCS / "reference" / "campaign-manifest.md").read_text(encoding="utf-8")
+    keys = text[text.index("## Keys of each table"):]
+    for table, names in (("[campaign]", M.CAMPAIGN_KEYS), ("[diagnosis]", M.DIAGNOSIS_KEYS),
+                         ("[report]", M.REPORT_KEYS), ("[[item]]", M.ITEM_KEYS),
+                         ("[[matrix]]", M.MATRIX_KEYS), ("[[matrix.axis]]", M.AXIS_KEYS)):
+        for key in names:
+            assert f"`{key}`" in keys, \
+                f"docs/reference/campaign-manifest.md: {table} misses '{key}'"
+
+
 def _pages() -> list[Path]:
     return sorted(DOCS.rglob("*.md")) + [ROOT / "README.md", ROOT / "bench" / "README.md"]
 
