@@ -104,6 +104,13 @@ def test_campaign_reference_has_every_manifest_key():
                 f"docs/reference/campaign-manifest.md: {table} misses '{key}'"
 
 
+def test_recording_reference_has_every_event_kind():
+    from orbitrig.host.recording_format import EVENT_KINDS
+    text = (DOCS / "reference" / "recording-format.md").read_text(encoding="utf-8")
+    for kind in EVENT_KINDS:
+        assert _named(kind, _rows(text, "")), f"docs/reference/recording-format.md misses '{kind}'"
+
+
 def _pages() -> list[Path]:
     return sorted(DOCS.rglob("*.md")) + [ROOT / "README.md", ROOT / "bench" / "README.md"]
 
