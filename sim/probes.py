@@ -8,7 +8,7 @@ A probe at frame angle θ_p measures, in metres,
         + n_p                                         white noise, one draw per sample
 
 and the ADC gives ``round(d_p / metres_per_code)`` as a 16-bit two's-complement code (clipped),
-sampled by the capture core every ``AnalogPeriodTicks`` (50 kHz on the paper's bench).
+sampled by the capture core every ``AnalogPeriodTicks`` (50 kHz on the paper's test rig).
 
 The surface pattern is fixed to the shaft (the point under the probe has ring angle θ0 + θ_p),
 so two probes in one plane see the same pattern a quarter turn apart (Fig. 17b's 90° shift).

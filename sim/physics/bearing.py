@@ -169,8 +169,9 @@ class Defect:
         ``(u_m, depth_m)`` across the width, joined by a monotone cubic) or any callable
         ``f(u) -> depth`` on u ∈ [−a, a] (m). ``edge_m`` defaults to 0.2 mm, of the order of the
         Hertz contact half-width in the rolling direction on the test bearing's inner raceway
-        (0.17 mm at 1 kN, 0.25 mm at the bench's largest element load of 3.5 kN, from Hertz's
-        solution), so an edge is not sharper than the contact patch that rolls over it.
+        (0.17 mm at 1 kN, 0.25 mm at the largest element load of the paper's test rig, 3.5 kN,
+        from Hertz's solution), so an edge is not sharper than the contact patch that rolls over
+        it.
 
         With ``element_radius_m`` (the equivalent radius R_x of element and raceway in the
         rolling direction, :meth:`RollingBearing.rolling_radius`) the clearance is the path of

@@ -30,7 +30,7 @@ class DiskSpec:
 
 @dataclass(frozen=True)
 class PhysicsParams:
-    """Physics parameters of the bench (SI; ``*_deg`` in degrees). Defaults are the paper's
+    """Physics parameters of the model (SI; ``*_deg`` in degrees). Defaults are the paper's
     values where it gives them (section 2.5, Table 1) and documented assumptions otherwise."""
 
     # shaft (paper section 2.5)

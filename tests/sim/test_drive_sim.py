@@ -29,7 +29,7 @@ WAIT_S = 20.0                 # generous: reached only when something is broken
 
 
 @pytest.fixture
-def rig():
+def drive_and_bus():
     """A started simulated drive and a raw bus on a private channel."""
     channel = f"simdrive-{uuid.uuid4().hex[:8]}"
     bus = can.Bus(interface="virtual", channel=channel)
@@ -145,8 +145,8 @@ def test_a_segment_split_anywhere_gives_the_same_motion():
 
 # -- on the bus ---------------------------------------------------------------------------------
 
-def test_periodic_frames_lie_on_the_dbc_cycle_grid(rig):
-    make, bus = rig
+def test_periodic_frames_lie_on_the_dbc_cycle_grid(drive_and_bus):
+    make, bus = drive_and_bus
     make(heartbeat_period_s=None)          # Heartbeat cycle from the DBC: 100 ms
     first = collect_until(bus, is_("Feedback"))[-1][0]
     end = first + 0.445                    # half a cycle off the grid: no edge to round
@@ -160,8 +160,8 @@ def test_periodic_frames_lie_on_the_dbc_cycle_grid(rig):
     assert np.all(np.diff(counters) % 256 == 1)
 
 
-def test_step_response_is_first_order(rig):
-    make, bus = rig
+def test_step_response_is_first_order(drive_and_bus):
+    make, bus = drive_and_bus
     tau = 0.05
     d = make(time_constant_s=tau, max_accel_rpm_s=1e12)
     t0 = sent(d, bus, 1, speed=300.0).time           # the instant the drive acted on it
@@ -180,8 +180,8 @@ def test_step_response_is_first_order(rig):
     assert np.median(est_tau) == pytest.approx(tau, rel=0.01)
 
 
-def test_ramp_follows_the_commanded_acceleration(rig):
-    make, bus = rig
+def test_ramp_follows_the_commanded_acceleration(drive_and_bus):
+    make, bus = drive_and_bus
     d = make()
     drain(bus)
     command(bus, speed=240.0, accel=1200)
@@ -197,8 +197,8 @@ def test_ramp_follows_the_commanded_acceleration(rig):
     assert np.all(np.diff(ramp[:, 1]) >= 0)
 
 
-def test_torque_is_inertia_times_acceleration_plus_friction(rig):
-    make, bus = rig
+def test_torque_is_inertia_times_acceleration_plus_friction(drive_and_bus):
+    make, bus = drive_and_bus
     J, c, tau, a = 0.5, 0.1, 0.05, 600.0
     d = make(inertia_kg_m2=J, viscous_nm_s_rad=c, time_constant_s=tau)
     t0 = sent(d, bus, 1, speed=300.0, accel=int(a)).time
@@ -220,8 +220,8 @@ def test_torque_is_inertia_times_acceleration_plus_friction(rig):
     assert d.state == 2
 
 
-def test_quick_stop_then_ready(rig):
-    make, bus = rig
+def test_quick_stop_then_ready(drive_and_bus):
+    make, bus = drive_and_bus
     d = make(max_accel_rpm_s=6000)
     command(bus, speed=300.0, accel=6000)
     collect_until(bus, is_("Status", "SetpointReached", lambda v: v == 1))
@@ -232,8 +232,8 @@ def test_quick_stop_then_ready(rig):
     assert abs(d.speed_rpm) < 0.5
 
 
-def test_faults_on_demand_and_reset(rig):
-    make, bus = rig
+def test_faults_on_demand_and_reset(drive_and_bus):
+    make, bus = drive_and_bus
     d = make(coast_time_constant_s=0.5)
     command(bus, speed=200.0, accel=4000)
     collect_until(bus, is_("Status", "SetpointReached", lambda v: v == 1))
@@ -262,8 +262,8 @@ def test_faults_on_demand_and_reset(rig):
         d.inject_fault(99)
 
 
-def test_a_persistent_fault_survives_a_reset_until_its_cause_is_cleared(rig):
-    make, bus = rig
+def test_a_persistent_fault_survives_a_reset_until_its_cause_is_cleared(drive_and_bus):
+    make, bus = drive_and_bus
     d = make()
     d.inject_fault("EncoderLoss", persist=True)
     sent(d, bus, 1, enable=0, reset=1)
@@ -275,8 +275,8 @@ def test_a_persistent_fault_survives_a_reset_until_its_cause_is_cleared(rig):
     assert (d.state, d.fault_code) == (0, 0)
 
 
-def test_heartbeat_stop_and_silence(rig):
-    make, bus = rig
+def test_heartbeat_stop_and_silence(drive_and_bus):
+    make, bus = drive_and_bus
     d = make()
     d.stop_heartbeat()
     drain(bus)                        # what was sent before the call is already queued
@@ -293,8 +293,8 @@ def test_heartbeat_stop_and_silence(rig):
     collect_until(bus, is_("Heartbeat"))
 
 
-def test_command_timeout_faults_the_drive(rig):
-    make, bus = rig
+def test_command_timeout_faults_the_drive(drive_and_bus):
+    make, bus = drive_and_bus
     d = make(command_timeout_s=0.1)
     t_cmd = sent(d, bus, 1, speed=100.0).time
     frames = collect_until(bus, is_("Status", "State", lambda v: v == 4))
@@ -307,8 +307,8 @@ def test_command_timeout_faults_the_drive(rig):
     assert d.state == 4 and d.fault_code == 7
 
 
-def test_setpoint_is_clamped_to_max_speed(rig):
-    make, bus = rig
+def test_setpoint_is_clamped_to_max_speed(drive_and_bus):
+    make, bus = drive_and_bus
     d = make(max_speed_rpm=100.0, max_accel_rpm_s=1e5)
     command(bus, speed=500.0)
     frames = collect_until(bus, is_("Feedback", "ActualSpeed", lambda v: v >= 99.0))
@@ -317,10 +317,11 @@ def test_setpoint_is_clamped_to_max_speed(rig):
     assert d.target_rpm == 100.0 and d.speed_rpm == pytest.approx(100.0, abs=1.0)
 
 
-def test_other_frames_are_ignored(rig):
-    make, bus = rig
+def test_other_frames_are_ignored(drive_and_bus):
+    make, bus = drive_and_bus
     d = make()
-    bus.send(can.Message(arbitration_id=CMD.frame_id + NODE + 1, data=bytes(8), is_extended_id=False))
+    bus.send(can.Message(arbitration_id=CMD.frame_id + NODE + 1, data=bytes(8),
+                         is_extended_id=False))
     bus.send(can.Message(arbitration_id=CMD.frame_id + NODE, data=b"\x01", is_extended_id=False))
     marker = sent(d, bus, 1, enable=0)   # the bus is read in order: the two came first
     assert d.commands == [marker] and d.state == 0

@@ -76,7 +76,8 @@ def test_eccentricity_is_a_once_per_revolution_error_shifted_by_each_sensor_angl
         err = s.material_angle(th, 0.0, 0.0) - (th + math.radians(ang))
         # first order: X sin θk − Y cos θk over R with (X, Y) = e·(cos(β−θ0), sin(β−θ0))
         b = math.radians(30.0) - th
-        first = e * (np.cos(b) * math.sin(math.radians(ang)) - np.sin(b) * math.cos(math.radians(ang))) / R
+        first = e * (np.cos(b) * math.sin(math.radians(ang))
+                     - np.sin(b) * math.cos(math.radians(ang))) / R
         assert np.max(np.abs(err - first)) < 2 * (e / R) ** 2
         out.append(err)
     assert np.ptp(out[0]) == pytest.approx(2 * e / R, rel=1e-3)

@@ -101,7 +101,8 @@ def test_defect_pulse_mapping_is_the_documented_one() -> None:
     # the paper's largest defect gives ten times the 1 µm healthy orbit (section 4.8)
     assert defect_pulse(b, "inner", 6e-3, 200e-6)[0] == pytest.approx(10e-6)
     kp = sc.kinematic_params()
-    assert kp.defect.amplitude_m == pytest.approx(amp) and kp.defect.angle_rad == pytest.approx(math.pi / 2)
+    assert kp.defect.amplitude_m == pytest.approx(amp) and kp.defect.angle_rad == pytest.approx(
+        math.pi / 2)
 
 
 def test_the_mandatory_keys_exist_with_their_meaning() -> None:
@@ -138,7 +139,8 @@ def test_speed_profile_and_faults() -> None:
     ({"tail": "[defect]\nwidth_m = 1e-3\ndepth_m = 1e-5\nbearing = \"nope\"\n"},
      r"\[defect\]\.bearing = 'nope'"),
     ({"tail": "[faults.brownout]\nat_s = 1.0\n"}, r"\[faults\.brownout\] is not a fault kind"),
-    ({"tail": "[faults.host_stall]\nat_s = 1.0\n"}, r"\[faults\.host_stall\]: missing required key 'duration_s'"),
+    ({"tail": "[faults.host_stall]\nat_s = 1.0\n"},
+     r"\[faults\.host_stall\]: missing required key 'duration_s'"),
     ({"tail": "[runn]\nx = 1\n"}, r"unknown section \[runn\]"),
     ({"run": "speed_profile = [[0.0, 100.0], [1.0]]\n"}, r"\[run\]\.speed_profile: expected"),
 ])
