@@ -84,10 +84,12 @@ class ProbeModel:
             out += amp * np.cos(h * a + ph)
         return out
 
-    def codes(self, cycles: np.ndarray, clock_hz: float, g0: int, dt: float, th, om, x, vx, y,
-              vy) -> np.ndarray:
+    def codes(self, cycles: np.ndarray, clock_hz: float, g0: int, dt: float, th: np.ndarray,
+              om: np.ndarray, x: np.ndarray, vx: np.ndarray, y: np.ndarray, vy: np.ndarray
+              ) -> np.ndarray:
         """ADC codes (int16) at capture cycles ``cycles`` from the motion window (samples
-        g0.. on the grid dt), which must cover their times."""
+        g0.. on the grid dt s: θ0 rad, ω rad/s, X m, vX m/s, Y m, vY m/s), which must cover
+        their times."""
         if self._bank is None:
             self._bank = ProbeBank([self])
         return self._bank.codes(0, cycles, clock_hz, g0, dt, (th, om, x, vx, y, vy))
