@@ -38,7 +38,7 @@ __all__ = ["AcquisitionError", "BridgeError", "BridgeTimeoutError", "CampaignErr
 
 
 class HostError(OrbitrigError):
-    """Base class of the host package's errors."""
+    """Base class of the host package's errors; each message names what failed and what to do."""
 
 
 class ResourceError(HostError):
@@ -51,11 +51,13 @@ class FirmwareError(HostError):
 
 
 class AcquisitionError(HostError):
-    """The acquisition stopped on a fatal condition; the recording holds data up to it."""
+    """The acquisition stopped on a fatal condition; the recording holds the data up to it (and
+    the error in ``/events``). Fix the cause the message names, then record again."""
 
 
 class RecordingError(HostError):
-    """A recording cannot be read; the message names the file and dataset."""
+    """A recording cannot be read or written; the message names the file (and dataset) and what
+    to do: copy a truncated file again, choose another name, or free disk space."""
 
 
 class UsageError(HostError, ValueError):
@@ -129,7 +131,8 @@ class ChipReleaseError(SensorError):
 
 
 class VerifyError(SensorError):
-    """Read-back differs from what was written; nothing was committed to the EEPROM."""
+    """Read-back differs from what was written; nothing was committed to the EEPROM. Check the
+    sensor's supply and wiring, then program it again."""
 
 
 class SensorConfigError(SensorError, ValueError):
