@@ -165,7 +165,7 @@ class MemoryWordFifo:
                         deadline = time.monotonic() + 1.0
                 if self._buffered >= n and not failing:
                     data = self._pop(n)
-                    return ReadValues([int(x) for x in data] if self.list_data else data,
+                    return ReadValues(data.tolist() if self.list_data else data,
                                       self._buffered)
                 remaining = self._buffered
                 waiting_helps = board.delivers_while_waiting()
