@@ -28,7 +28,7 @@ def parser(description: str) -> argparse.ArgumentParser:
     """An argument parser with the common --json flag."""
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--json", action="store_true",
-                   help="print one JSON object of the figures as the last line")
+                   help="print one JSON object of the results as the last line")
     return p
 
 
@@ -49,12 +49,12 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def report(figures: dict, as_json: bool, lines: list[str]) -> None:
-    """Print the human lines, then (with --json) the figures as one JSON object."""
+def report(results: dict, as_json: bool, lines: list[str]) -> None:
+    """Print the human lines, then (with --json) the results as one JSON object."""
     for line in lines:
         print(line)
     if as_json:
-        print(json.dumps(figures))
+        print(json.dumps(results))
     sys.stdout.flush()
 
 

@@ -56,7 +56,7 @@ def emulator_only(scn: Path, seconds: float) -> float:
 
 
 def recorded(scn: Path, out: Path, seconds: float, pace: str) -> dict:
-    """One acquisition through the operator's code path; figures of its summary."""
+    """One acquisition through the operator's code path; results of its summary."""
     s = record(f"sim:{scn}", out, resource_options={"pace": pace, "duration_s": seconds},
                duration_s=seconds, quiet=True, overwrite=True, handle_signals=False)
     out.unlink()
@@ -133,7 +133,7 @@ def main() -> None:
     lines.insert(0, f"paper rate {PAPER_RATE:.0f} words/s; sustained in real time with zero "
                     f"overflow: {sustained / 1e6:.3f} M words/s = {sustained / PAPER_RATE:.1f}x "
                     f"(scale x{best_k:g})")
-    figures = {
+    results = {
         "rate_vs_paper": round(sustained / PAPER_RATE, 2),
         "sustained_words_per_s": round(sustained),
         "scale_passed": best_k,
@@ -148,7 +148,7 @@ def main() -> None:
         "rss_growth_mb": round(rss_growth, 1),
         "rss_peak_mb": round(rss_peak, 1),
     }
-    report(figures, args.json, lines)
+    report(results, args.json, lines)
 
 
 if __name__ == "__main__":

@@ -92,7 +92,7 @@ def main() -> None:
     cpu0 = time.process_time()
     _apply(), _orbit(), probe_orbit_of(arrays), diagnose(orbit_, settings, po)
     cpu_chain = time.process_time() - cpu0
-    fig = {
+    results = {
         "recording_s": dur,
         "real_time_factor": dur / (chain + t_est),
         "real_time_factor_with_table": dur / chain,
@@ -108,19 +108,19 @@ def main() -> None:
         "peak_rss_mb": peak_rss_mb(),
         "load_average_1min": os.getloadavg()[0],
     }
-    st = fig["stages_s"]
+    st = results["stages_s"]
     lines = [f"analysis of a {dur:.2f} s recording of the paper's bench (defect 2.8 mm), best of "
              f"{args.repeat}; baseline = reading it from HDF5: {1e3 * t_read:.1f} ms",
              *(f"  {k:9s} {1e3 * v:8.1f} ms  ({v / t_read:6.2f} × read)" for k, v in st.items()
                if k != "read"),
              f"  calibrate + orbit + diagnose (estimate+apply+orbit+probes+diagnose): "
-             f"{1e3 * (chain + t_est):.1f} ms -> {fig['real_time_factor']:.1f}× real time "
+             f"{1e3 * (chain + t_est):.1f} ms -> {results['real_time_factor']:.1f}× real time "
              f"(target >= 50×)",
              f"  with a table already made (apply+orbit+probes+diagnose): {1e3 * chain:.1f} ms "
-             f"-> {fig['real_time_factor_with_table']:.1f}× real time",
-             f"  (load average {fig['load_average_1min']:.1f} on {os.cpu_count()} cores; peak RSS "
-             f"{fig['peak_rss_mb']:.0f} MiB)"]
-    report(fig, args.json, lines)
+             f"-> {results['real_time_factor_with_table']:.1f}× real time",
+             f"  (load average {results['load_average_1min']:.1f} on {os.cpu_count()} cores; "
+             f"peak RSS {results['peak_rss_mb']:.0f} MiB)"]
+    report(results, args.json, lines)
 
 
 if __name__ == "__main__":

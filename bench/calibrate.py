@@ -2,8 +2,8 @@
 
 The paper's bench (examples/paper-bench-healthy.toml and its defect twin paper-bench.toml: 48
 pole pairs, 3 sensors at 0/120/240°, 768 edges per revolution, 500 rpm, 80 MHz capture) with the
-speed fluctuation raised to 1 % RMS, emulated for --duration seconds (default 10) by
-``orbitrig.sim.emulator.generate_words`` and decoded with ``orbitrig.fpga.words.decode``; the estimates are
+speed fluctuation raised to 1 % RMS, emulated for --duration seconds (default 10) by the
+emulator's ``generate_words`` and decoded with ``orbitrig.fpga.words.decode``; the estimates are
 compared with ``/truth/signature`` after removing the mean and the once-per-revolution component
 (unobservable). Figures:
 
@@ -157,7 +157,7 @@ def main() -> None:
         conv_err.append(rms_over_sensors(joint))
         conv_unc.append(float(math.sqrt(np.mean([np.mean(s.uncertainty ** 2)
                                                  for s in est.sensors.values()]))))
-    fig = {
+    results = {
         "residual_rms_rad": rms_over_sensors(joint),
         "residual_rms_rad_single": rms_over_sensors(single),
         "residual_rms_rad_defect": rms_over_sensors(joint_d),
@@ -183,31 +183,31 @@ def main() -> None:
             phys[f"residual_rms_rad_{key}_max"] = max(x["rms_rad"] for x in err.values())
             phys[f"revolutions_{key}"] = e.revolutions
             phys[f"runtime_{key}_s"] = dt
-        fig["physics"] = phys
+        results["physics"] = phys
     u = 1e6
     lines = [
         f"calibration on the emulator: {args.duration:g} s at 500 rpm, {FLUCTUATION:.0%} speed "
         f"fluctuation, 80 MHz, {est.revolutions} revolutions; true signature "
-        f"{fig['signature_rms_rad'] * u:.0f} µrad RMS",
-        f"  error vs truth (µrad RMS, mean and order 1 removed):",
-        f"    healthy  joint {fig['residual_rms_rad'] * u:.3f}   single "
-        f"{fig['residual_rms_rad_single'] * u:.3f}   baseline (plain average vs straight line) "
-        f"{base * u:.1f}  -> {fig['improvement_vs_baseline']:.0f}x better",
-        f"    defect   joint {fig['residual_rms_rad_defect'] * u:.3f}   single "
-        f"{fig['residual_rms_rad_defect_single'] * u:.3f}",
+        f"{results['signature_rms_rad'] * u:.0f} µrad RMS",
+        "  error vs truth (µrad RMS, mean and order 1 removed):",
+        f"    healthy  joint {results['residual_rms_rad'] * u:.3f}   single "
+        f"{results['residual_rms_rad_single'] * u:.3f}   baseline (plain average vs straight line) "
+        f"{base * u:.1f}  -> {results['improvement_vs_baseline']:.0f}x better",
+        f"    defect   joint {results['residual_rms_rad_defect'] * u:.3f}   single "
+        f"{results['residual_rms_rad_defect_single'] * u:.3f}",
         "  convergence (joint): " + ", ".join(
             f"{r} rev {e * u:.2f} (unc {s * u:.2f})" for r, e, s in zip(conv_revs, conv_err,
                                                                          conv_unc)),
         f"  runtime: joint {t_joint:.3f} s (first of the process {t_first:.3f} s), single "
         f"{t_single:.3f} s, baseline {t_base:.3f} s, table applied {t_apply:.3f} s "
-        f"({fig['realtime_factor']:.1f}x real time, joint)",
+        f"({results['realtime_factor']:.1f}x real time, joint)",
     ]
-    if "physics" in fig:
-        ph = fig["physics"]
+    if "physics" in results:
+        ph = results["physics"]
         lines.append(f"  physics model, {PHYSICS_RPM:g} rpm, {ph['revolutions_healthy']} "
                      f"revolutions: joint healthy {ph['residual_rms_rad_healthy'] * u:.3f}, "
                      f"2.8 mm x 20 µm defect {ph['residual_rms_rad_defect'] * u:.3f} µrad")
-    report(fig, args.json, lines)
+    report(results, args.json, lines)
 
 
 if __name__ == "__main__":

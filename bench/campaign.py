@@ -107,7 +107,7 @@ def main() -> None:
                         best[n] = (wall, busy)
     t1, busy1 = best[1]
     t2, busy2 = best[2]
-    figures = {
+    results = {
         "items": args.items, "duration_s_per_item": args.duration,
         "wall_s_1_worker": round(t1, 3), "wall_s_2_workers": round(t2, 3),
         "speedup_2_workers": round(t1 / t2, 3),
@@ -125,7 +125,7 @@ def main() -> None:
              f"  speedup on 2 workers: {t1 / t2:.2f}x (target >= 1.8x)"]
     if failures:
         lines.append(f"  {failures} item runs FAILED (see the campaign's results.csv)")
-    report(figures, args.json, lines)
+    report(results, args.json, lines)
 
 
 if __name__ == "__main__":

@@ -68,12 +68,12 @@ def main() -> None:
     t_copy = best_of(lambda: words.copy(), args.repeat)
     d = W.decode(words)
     ok = d.n_invalid == 0 and d.dropped_events == 0 and len(d.anomalies) == 0
-    fig = {"words": int(words.size), "decode_s": round(t_dec, 4), "memcpy_s": round(t_copy, 4),
+    results = {"words": int(words.size), "decode_s": round(t_dec, 4), "memcpy_s": round(t_copy, 4),
            "decode_vs_memcpy": round(t_dec / t_copy, 2),
            "mwords_per_s": round(words.size / t_dec / 1e6, 1),
            "edges": int(sum(len(e) for e in d.edges.values())),
            "analog": int(sum(len(a) for a in d.analog.values())), "clean_stream": ok}
-    report(fig, args.json, [
+    report(results, args.json, [
         f"stream: {words.size} words ({words.size / WORDS_PER_S:.0f} s at the paper's rate), "
         f"generated in {t_gen:.1f} s",
         f"decode {t_dec * 1e3:.1f} ms, memcpy {t_copy * 1e3:.1f} ms: ratio {t_dec / t_copy:.2f} "

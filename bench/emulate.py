@@ -21,7 +21,7 @@ edges per revolution each, 2 probes at 50 kHz: about 119 000 words/s). Figures:
   ``tests/sim/test_stream_pinned.py`` checks; recorded on x86-64 Linux, another platform's libm
   may differ in the last bit of a sine).
 
-With ``--json`` the last line is one JSON object of these figures.
+With ``--json`` the last line is one JSON object of these results.
 """
 
 from __future__ import annotations
@@ -104,7 +104,8 @@ def _stages(sc: Scenario, seconds: float) -> dict[str, float]:
 
     saved = [(S, "track", wrap(S, "track", "sensor tracking (exact crossings)")),
              (S, "material_angles", wrap(S, "material_angles", "sensor geometry (Eq. 11)")),
-             (KM.KinematicMotion, "samples", wrap(KM.KinematicMotion, "samples", "kinematic motion")),
+             (KM.KinematicMotion, "samples",
+              wrap(KM.KinematicMotion, "samples", "kinematic motion")),
              (PR.ProbeBank, "_compute", wrap(PR.ProbeBank, "_compute", "probes (ADC codes)")),
              (CaptureModel, "advance", wrap(CaptureModel, "advance", "capture model + probes"))]
     try:

@@ -62,7 +62,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=2026)
     args = p.parse_args()
     rng = np.random.default_rng(args.seed)
-    figures: dict = {"words_per_corpus": args.words, "unexpected_exceptions": 0, "corpora": {}}
+    results: dict = {"words_per_corpus": args.words, "unexpected_exceptions": 0, "corpora": {}}
     lines = []
     for name, words in corpora(args.words, rng).items():
         t0 = time.perf_counter()
@@ -94,15 +94,15 @@ def main() -> None:
             unexpected += 1
             ok = False
         dt = time.perf_counter() - t0
-        figures["unexpected_exceptions"] += unexpected
-        figures["corpora"][name] = {"ok": ok, "invalid_words": whole.n_invalid if ok else None,
+        results["unexpected_exceptions"] += unexpected
+        results["corpora"][name] = {"ok": ok, "invalid_words": whole.n_invalid if ok else None,
                                     "anomalies": len(whole.anomalies) if ok else None,
                                     "documented_errors": errors, "seconds": round(dt, 2)}
         lines.append(f"{name:15s} {'ok ' if ok else 'FAIL'} invalid {whole.n_invalid:8d} "
                      f"anomalies {len(whole.anomalies):8d}  ({dt:.1f} s, 3 decodes)")
-    figures["all_ok"] = all(c["ok"] for c in figures["corpora"].values())
-    report(figures, args.json, lines)
-    sys.exit(0 if figures["all_ok"] else 1)
+    results["all_ok"] = all(c["ok"] for c in results["corpora"].values())
+    report(results, args.json, lines)
+    sys.exit(0 if results["all_ok"] else 1)
 
 
 if __name__ == "__main__":

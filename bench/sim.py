@@ -115,7 +115,7 @@ def main() -> None:
     if rk is None:
         raise SystemExit("RK45 did not reach 1 % on this window with rtol >= 1e-7")
     speedup = rk["wall"] / fast_wall
-    figures = {
+    results = {
         "real_time_factor": round(rtf, 3),
         "speedup_vs_rk45": round(speedup, 2),
         "max_err_rel": round(fast_err, 6),
@@ -136,7 +136,7 @@ def main() -> None:
     }
     lines = [
         f"paper bench, 500 rpm, 2.8 mm x 50 um inner-ring defect; full model, "
-        f"{fast.meta['n_modes']} modes, {figures['steps_per_s']} ETDRK4 steps per second",
+        f"{fast.meta['n_modes']} modes, {results['steps_per_s']} ETDRK4 steps per second",
         f"real-time factor (one core):           {rtf:8.2f}  ({args.duration:g} s in {wall:.3f} s)",
         f"speed ratio vs scipy RK45 (rtol {rk['rtol']:g}):  {speedup:8.1f}  "
         f"({args.window:g} s window: {fast_wall * 1e3:.1f} ms vs {rk['wall'] * 1e3:.0f} ms)",
@@ -144,7 +144,7 @@ def main() -> None:
         f"(RK45: {rk['err'] * 100:.3f} %)",
         f"model build and kernel load:            {build_s:8.2f} s",
     ]
-    report(figures, args.json, lines)
+    report(results, args.json, lines)
 
 
 if __name__ == "__main__":

@@ -195,7 +195,7 @@ def main() -> None:
     capture = sum(s["capture_s"] for s in segments)
     wall = sum(s["wall_s"] for s in segments)
     words = sum(s["words"] for s in segments)
-    figures = {
+    results = {
         "minutes": args.minutes, "scale": args.scale, "segments": len(segments),
         "words": words, "words_lost": sum(s["words_lost"] for s in segments),
         "overflow_events": sum(s["overflow_events"] for s in segments),
@@ -217,21 +217,21 @@ def main() -> None:
     }
     lines = [
         f"soak: {capture / 60:.1f} min of capture at {args.scale:g}x the paper's rate "
-        f"({figures['words_per_s'] / 1e6:.2f} M words/s = {figures['rate_vs_paper']:.1f}x "
+        f"({results['words_per_s'] / 1e6:.2f} M words/s = {results['rate_vs_paper']:.1f}x "
         f"{PAPER_RATE:.0f} words/s) in {len(segments)} file(s), {words} words",
-        f"  words lost {figures['words_lost']}, overflow records {figures['overflow_events']} "
-        f"(dropped events {figures['dropped_events']}), read timeouts "
-        f"{figures['read_timeouts']}, host FIFO peak {100 * figures['max_fifo_fill']:.1f} %",
-        f"  RSS {figures['rss_mb']['quarter']:.1f} / {figures['rss_mb']['half']:.1f} / "
-        f"{figures['rss_mb']['three_quarters']:.1f} / {figures['rss_mb']['end']:.1f} MiB at "
-        f"25 / 50 / 75 / 100 % (growth {figures['rss_growth_mb']:+.1f} MiB, peak "
-        f"{figures['rss_peak_mb']:.1f} MiB)",
+        f"  words lost {results['words_lost']}, overflow records {results['overflow_events']} "
+        f"(dropped events {results['dropped_events']}), read timeouts "
+        f"{results['read_timeouts']}, host FIFO peak {100 * results['max_fifo_fill']:.1f} %",
+        f"  RSS {results['rss_mb']['quarter']:.1f} / {results['rss_mb']['half']:.1f} / "
+        f"{results['rss_mb']['three_quarters']:.1f} / {results['rss_mb']['end']:.1f} MiB at "
+        f"25 / 50 / 75 / 100 % (growth {results['rss_growth_mb']:+.1f} MiB, peak "
+        f"{results['rss_peak_mb']:.1f} MiB)",
         f"  integrity: verify, SHA-256 and decoded counts "
-        f"{'all equal the board' if figures['integrity_ok'] else 'DIFFER'}",
+        f"{'all equal the board' if results['integrity_ok'] else 'DIFFER'}",
     ]
-    report(figures, args.json, lines)
-    ok = figures["words_lost"] == 0 and figures["overflow_events"] == 0 and \
-        figures["integrity_ok"]
+    report(results, args.json, lines)
+    ok = results["words_lost"] == 0 and results["overflow_events"] == 0 and \
+        results["integrity_ok"]
     sys.exit(0 if ok else 1)
 
 

@@ -80,7 +80,7 @@ def main() -> None:
                        for c in sorted([*COMMANDS, "simulate"])}
         info_s, info_rss = best([*ORBITRIG, "info", str(rec)], args.repeat)
     slowest = max(per_command, key=lambda c: per_command[c][0])
-    fig = {
+    results = {
         "python_s": python_s, "help_s": help_s, "version_s": version_s,
         "command_help_s": per_command[slowest][0], "slowest_command": slowest,
         "commands_help_s": {c: v[0] for c, v in per_command.items()},
@@ -98,8 +98,8 @@ def main() -> None:
              f"({slowest})   target <= 300 ms",
              f"  orbitrig info small.h5   {1e3 * info_s:6.0f} ms  ({info_s / python_s:5.1f} × "
              f"python; {info_rss:.0f} MiB)   target <= 600 ms",
-             f"  (load average {fig['load_average_1min']:.1f} on {os.cpu_count()} cores)"]
-    report(fig, args.json, lines)
+             f"  (load average {results['load_average_1min']:.1f} on {os.cpu_count()} cores)"]
+    report(results, args.json, lines)
 
 
 if __name__ == "__main__":

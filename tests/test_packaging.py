@@ -4,6 +4,7 @@ outside the checkout, and the repository's folders cannot be imported under thei
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -15,11 +16,29 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("fpga", "host", "sim", "calibration", "analysis")
 
 
+def _copy_of_the_tree(dest: Path) -> Path:
+    """The checkout's files (tracked and new, not ignored) copied with their symlinks: building
+    there leaves no build/ folder in the checkout."""
+    listed = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
+                            cwd=ROOT, capture_output=True, check=True).stdout.decode()
+    for rel in filter(None, listed.split("\0")):
+        src, dst = ROOT / rel, dest / rel
+        if not src.is_symlink() and not src.is_file():
+            continue                      # deleted in the work tree, not yet in the index
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if src.is_symlink():
+            dst.symlink_to(os.readlink(src))
+        else:
+            shutil.copy2(src, dst)
+    return dest
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
+    tree = _copy_of_the_tree(tmp_path_factory.mktemp("tree"))
     done = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w",
-                           str(out), str(ROOT)], capture_output=True, text=True, timeout=600)
+                           str(out), str(tree)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     (whl,) = out.glob("orbitrig-*.whl")
     return whl

@@ -87,7 +87,7 @@ def fig20(runs: dict) -> object:
     return fig
 
 
-def table_figures(df: pd.DataFrame) -> dict:
+def table_numbers(df: pd.DataFrame) -> dict:
     """Means, standard deviations and separations per indicator, source, speed and bearing."""
     out: dict = {}
     for col in ("angle_L_m", "angle_I", "probe_L_m", "probe_I", "angle_E1_m2", "probe_E1_m2"):
@@ -119,7 +119,7 @@ def main() -> None:
     a = p.parse_args()
     a.img.mkdir(parents=True, exist_ok=True)
     df = pd.read_parquet(a.study / "results.parquet")
-    numbers: dict = {"study": table_figures(df)}
+    numbers: dict = {"study": table_numbers(df)}
     with tempfile.TemporaryDirectory() as tmp:
         runs = {"healthy": rediagnose(a.study, df, "healthy-500rpm-r1", Path(tmp)),
                 "6 mm": rediagnose(a.study, df, "6-mm-500rpm-r1", Path(tmp))}
@@ -137,7 +137,7 @@ def main() -> None:
                                                          "angle sensors")}
     if a.noisy is not None:
         dn = pd.read_parquet(a.noisy / "results.parquet")
-        numbers["noisy"] = table_figures(dn)
+        numbers["noisy"] = table_numbers(dn)
         with tempfile.TemporaryDirectory() as tmp:
             for item in ("healthy-500rpm-r1", "healthy-200rpm-r1"):
                 d = rediagnose(a.noisy, dn, item, Path(tmp))

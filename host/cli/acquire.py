@@ -90,7 +90,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-f", "--force", action="store_true", help="overwrite an existing recording")
     p.add_argument("-q", "--quiet", action="store_true", help="no live status")
     p.add_argument("--json", action="store_true", help="print one JSON object of the summary")
-    _devices.add_arguments(p)       # rig drive (--speed …) and iC-MQ read-back: issue 9
+    _devices.add_arguments(p)       # rig drive (--speed …) and the sensors' iC-MQ read-back
     p.set_defaults(func=run)
 
 

@@ -1,7 +1,7 @@
 """The emulator's word stream pinned by its SHA-256 digest, scenario by scenario.
 
 The determinism tests of ``test_emulator.py`` compare streams of one build with each other; these
-digests were recorded before the generation kernels were optimised (follow-up of issue 4), so
+digests are fixed in this file, so
 any change to a single output word — a crossing time that moves across a clock tick, a probe
 code, a noise draw — fails here. The variants between them take every path of the tracker: A
 solved exactly and B placed by the cubic step, B/Z wired (everything exact), sampling mode, the
