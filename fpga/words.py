@@ -5,9 +5,9 @@ Encoders are vectorised numpy; :func:`decode` and :class:`StreamDecoder` run one
 to full 64-bit ticks, and locates every invalid word and every anomaly (missing edges,
 non-monotonic timestamps, stalls, overflow records). Bad words never raise: they are counted
 and their positions returned. Used by the reference model, the emulator, the host and the HDL
-tests; there is no second copy of this format anywhere. It is longer than the other modules on
-purpose: the layout below, its encoders, the decoder and the decoder's compiled passes are one
-definition of the format, read and changed together.
+tests; there is no second copy of this format anywhere. The compiled passes live in
+:mod:`orbitrig.fpga.decode_kernels` and the state they carry between chunks in
+:mod:`orbitrig.fpga.decoder_state`; the passes load at the first decode.
 
 Layout (bit 63 is the most significant)::
 
@@ -25,12 +25,15 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from types import ModuleType
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from orbitrig.fpga import decoder_state as ST
+from orbitrig.fpga.decoder_state import MAX_CHANNELS as MAX_CHANNELS
+from orbitrig.fpga.decoder_state import new_state as new_state
 from orbitrig.fpga.errors import DecodeError
 
 WordArray = npt.NDArray[np.uint64]
@@ -60,7 +63,6 @@ EVENT_TS_BITS = 40       # short timestamp carried by edge and analog words
 OVERFLOW_TS_BITS = 36    # short timestamp of the first dropped event in an overflow word
 SEQ_BITS = 15
 COUNT_BITS = 24
-MAX_CHANNELS = 16
 
 TIMESTAMP_MASK = (1 << TIMESTAMP_BITS) - 1
 EVENT_TS_MASK = (1 << EVENT_TS_BITS) - 1
@@ -216,250 +218,12 @@ class Decoded:
         return Table({k: v[sel] for k, v in self.anomalies.columns.items()})
 
 
-# --- the compiled kernels ---------------------------------------------------------------------
-# State vector carried between chunks (int64). Indices:
-_S_ANCHOR, _S_HAS_ANCHOR, _S_NDIG, _S_NAN, _S_POVF_COUNT, _S_POVF_TS, _S_POVF_POS, _S_POS, \
-    _S_LAST_HB, _S_HB_PERIOD, _S_OVF_SINCE_HB, _S_REC_HB_POS = range(12)
-_S_LAST_EDGE = 16
-_S_LAST_SEQ = _S_LAST_EDGE + MAX_CHANNELS
-_S_LAST_AN = _S_LAST_SEQ + MAX_CHANNELS
-_S_SIZE = _S_LAST_AN + MAX_CHANNELS
-_NONE = np.int64(-(1 << 62))  # "no previous value": below any real tick
+def _kernels() -> ModuleType:
+    """The decoder's compiled passes, imported at the first decode: a program that only reads
+    decoded views (``orbitrig info``) never loads numba."""
+    from orbitrig.fpga import decode_kernels
 
-
-def new_state(heartbeat_period_ticks: int = 0) -> np.ndarray:
-    """A fresh decoder state (no header, no time anchor yet)."""
-    s = np.zeros(_S_SIZE, dtype=np.int64)
-    s[_S_NDIG] = MAX_CHANNELS
-    s[_S_NAN] = MAX_CHANNELS
-    s[_S_POVF_COUNT] = -1
-    s[_S_LAST_HB] = _NONE
-    s[_S_REC_HB_POS] = -2
-    s[_S_HB_PERIOD] = heartbeat_period_ticks
-    s[_S_LAST_EDGE:_S_LAST_SEQ] = _NONE
-    s[_S_LAST_SEQ:_S_LAST_AN] = -1
-    s[_S_LAST_AN:_S_SIZE] = _NONE
-    return s
-
-
-@numba.njit(cache=True, nogil=True)
-def _histogram(words: WordArray, lo: int, hi: int, hist: IntArray) -> int:
-    """Pass 1: histogram of the top byte (tag << 4 | channel) over words[lo:hi]; four tables
-    break the store-to-load dependency of consecutive equal keys. Returns the index of the
-    last valid header word in the range (-1: none)."""
-    h0 = np.zeros(256, np.int64)
-    h1 = np.zeros(256, np.int64)
-    h2 = np.zeros(256, np.int64)
-    h3 = np.zeros(256, np.int64)
-    i = lo
-    sh = np.uint64(56)
-    while i + 4 <= hi:
-        h0[words[i] >> sh] += 1
-        h1[words[i + 1] >> sh] += 1
-        h2[words[i + 2] >> sh] += 1
-        h3[words[i + 3] >> sh] += 1
-        i += 4
-    while i < hi:
-        h0[words[i] >> sh] += 1
-        i += 1
-    n_hdr = 0
-    for k in range(256):
-        hist[k] += h0[k] + h1[k] + h2[k] + h3[k]
-        if k >> 4 == 1:
-            n_hdr += h0[k] + h1[k] + h2[k] + h3[k]
-    last = -1
-    if n_hdr:
-        for j in range(hi - 1, lo - 1, -1):
-            w = words[j]
-            if w >> np.uint64(60) == np.uint64(1) and (w & np.uint64(0x7FF)) == 0 and \
-                    (w >> np.uint64(47)) & np.uint64(0x1F) <= np.uint64(16):
-                last = j
-                break
-    return last
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _extend(anchor: np.int64, short: np.int64, bits: int) -> np.int64:
-    """Full tick nearest to `anchor` whose low `bits` bits equal `short`."""
-    mod = np.int64(1) << bits
-    half = mod >> 1
-    d = (short - (anchor & (mod - 1))) & (mod - 1)
-    if d >= half:
-        d -= mod
-    return anchor + d
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _put(buf: IntArray, n: int, kind: int, ch: IntLike, pos: IntLike, t0: IntLike, t1: IntLike,
-         count: IntLike) -> int:
-    buf[n, 0] = kind
-    buf[n, 1] = ch
-    buf[n, 2] = pos
-    buf[n, 3] = t0
-    buf[n, 4] = t1
-    buf[n, 5] = count
-    return n + 1
-
-
-@numba.njit(cache=True, nogil=True)
-def _decode(words: WordArray, lo: int, hi: int, state: IntArray, e_pos: IntArray,
-            e_tick: IntArray, e_level: npt.NDArray[np.uint8], e_seq: npt.NDArray[np.uint16],
-            a_pos: IntArray, a_tick: IntArray, a_code: npt.NDArray[np.int16],
-            hb_pos: IntArray, hb_tick: IntArray,
-            ov: IntArray, hd: IntArray, inv_pos: IntArray, an: IntArray, cnt: IntArray,
-            firsts: IntArray) -> int:
-    """Pass 2: decode words[lo:hi] into preallocated arrays.
-
-    e_pos/a_pos: next write index per channel (updated). Counters cnt = [heartbeats,
-    overflows, headers, invalid, anomalies] persist across calls. Stops early (returning the
-    next index) when the anomaly buffer `an` is nearly full, so the caller can empty it and
-    resume; returns hi when done. state[_S_POS] is the stream position of words[0].
-    firsts[ch] / firsts[16 + ch]: index of the first edge / analog word of each channel that
-    had no history (set once, -1 before)."""
-    base = state[_S_POS]
-    anchor = state[_S_ANCHOR]
-    has_anchor = state[_S_HAS_ANCHOR]
-    ndig = state[_S_NDIG]
-    nan = state[_S_NAN]
-    hb_period = state[_S_HB_PERIOD]
-    povf = state[_S_POVF_COUNT]
-    last_e = state[_S_LAST_EDGE:_S_LAST_SEQ].copy()
-    last_q = state[_S_LAST_SEQ:_S_LAST_AN].copy()
-    last_a = state[_S_LAST_AN:_S_SIZE].copy()
-    n_hb, n_ov, n_hd, n_inv, n_an = cnt[0], cnt[1], cnt[2], cnt[3], cnt[4]
-    cap = an.shape[0] - 3
-    m36 = (np.int64(1) << 36) - 1
-    m40 = np.uint64(0xFFFFFFFFFF)
-    i = lo
-    while i < hi:
-        if n_an >= cap:
-            break
-        w = words[i]
-        tag = np.int64(w >> np.uint64(60))
-        pos = base + i
-        i += 1
-        # an overflow word must be followed by its heartbeat; resolve a pending one first
-        if povf >= 0 and tag != 5:
-            first = anchor - ((anchor - state[_S_POVF_TS]) & m36)
-            n_an = _put(an, n_an, 7, -1, state[_S_POVF_POS], first, anchor, povf)
-            ov[n_ov, 0] = state[_S_POVF_POS]
-            ov[n_ov, 1] = povf
-            ov[n_ov, 2] = first
-            ov[n_ov, 3] = anchor
-            n_ov += 1
-            povf = -1
-            state[_S_OVF_SINCE_HB] = 1
-        if tag == 3 or tag == 2:
-            ch = np.int64((w >> np.uint64(56)) & np.uint64(0xF))
-            if ch >= (nan if tag == 3 else ndig):
-                inv_pos[n_inv] = pos
-                n_inv += 1
-                continue
-            short = np.int64(w & m40)
-            if has_anchor == 0:
-                n_an = _put(an, n_an, 6, ch, pos, short, short, 1)
-                anchor = short
-                has_anchor = 1
-            t = _extend(anchor, short, 40)
-            anchor = t
-            if tag == 3:
-                k = a_pos[ch]
-                a_pos[ch] = k + 1
-                a_tick[k] = t
-                a_code[k] = np.int16(((np.int64(w >> np.uint64(40)) & 0xFFFF) ^ 0x8000) - 0x8000)
-                if t < last_a[ch]:
-                    n_an = _put(an, n_an, 2, ch, pos, last_a[ch], t, 1)
-                elif last_a[ch] == _NONE and firsts[16 + ch] < 0:
-                    firsts[16 + ch] = i - 1
-                last_a[ch] = t
-            else:
-                k = e_pos[ch]
-                e_pos[ch] = k + 1
-                e_tick[k] = t
-                e_level[k] = np.uint8((w >> np.uint64(55)) & np.uint64(1))
-                sq = np.int64((w >> np.uint64(40)) & np.uint64(0x7FFF))
-                e_seq[k] = np.uint16(sq)
-                last = last_e[ch]
-                if t < last:
-                    n_an = _put(an, n_an, 1, ch, pos, last, t, 1)
-                elif last == _NONE and firsts[ch] < 0:
-                    firsts[ch] = i - 1
-                lseq = last_q[ch]
-                if lseq >= 0:
-                    miss = (sq - lseq - 1) & 0x7FFF
-                    if miss != 0:
-                        n_an = _put(an, n_an, 3, ch, pos, last, t, miss)
-                last_e[ch] = t
-                last_q[ch] = sq
-        elif tag == 5:
-            t = np.int64(w & np.uint64(0x0FFFFFFFFFFFFFFF))
-            if has_anchor:
-                t = _extend(anchor, t, 60)
-                if t < anchor - (np.int64(1) << 32) or t > anchor + (np.int64(1) << 32):
-                    n_an = _put(an, n_an, 5, -1, pos, anchor, t, 1)
-            if povf >= 0:
-                ov[n_ov, 0] = state[_S_POVF_POS]
-                ov[n_ov, 1] = povf
-                ov[n_ov, 2] = t - ((t - state[_S_POVF_TS]) & m36)
-                ov[n_ov, 3] = t
-                n_ov += 1
-                povf = -1
-                state[_S_OVF_SINCE_HB] = 1
-                state[_S_REC_HB_POS] = pos
-            lhb = state[_S_LAST_HB]
-            if not (pos == state[_S_REC_HB_POS] + 1 and t < lhb):
-                if hb_period > 0 and lhb != _NONE and state[_S_OVF_SINCE_HB] == 0 \
-                        and 2 * (t - lhb) > 3 * hb_period:
-                    n_an = _put(an, n_an, 4, -1, pos, lhb, t, 0)
-                state[_S_OVF_SINCE_HB] = 0
-                state[_S_LAST_HB] = t
-            # else: the periodic heartbeat that waited in its pending register during the
-            # overflow, written right after the record's (newer) heartbeat: not a late one
-            anchor = t
-            has_anchor = 1
-            hb_pos[n_hb] = pos
-            hb_tick[n_hb] = t
-            n_hb += 1
-        elif tag == 4:
-            povf = np.int64((w >> np.uint64(36)) & np.uint64(0xFFFFFF))
-            state[_S_POVF_TS] = np.int64(w & np.uint64(0xFFFFFFFFF))
-            state[_S_POVF_POS] = pos
-        elif tag == 1:
-            nd = np.int64((w >> np.uint64(47)) & np.uint64(0x1F))
-            if (w & np.uint64(0x7FF)) != 0 or nd > 16:
-                inv_pos[n_inv] = pos
-                n_inv += 1
-                continue
-            na = np.int64((w >> np.uint64(43)) & np.uint64(0xF))
-            hd[n_hd, 0] = pos
-            hd[n_hd, 1] = np.int64((w >> np.uint64(56)) & np.uint64(0xF))
-            hd[n_hd, 2] = np.int64((w >> np.uint64(52)) & np.uint64(0xF))
-            hd[n_hd, 3] = nd
-            hd[n_hd, 4] = na
-            hd[n_hd, 5] = np.int64((w >> np.uint64(11)) & np.uint64(0xFFFFFFFF))
-            n_hd += 1
-            # a header starts a new run: channel counts change, per-channel history restarts
-            ndig = nd
-            nan = na
-            has_anchor = 0
-            for c in range(16):
-                last_e[c] = _NONE
-                last_q[c] = -1
-                last_a[c] = _NONE
-            state[_S_LAST_HB] = _NONE
-        else:
-            inv_pos[n_inv] = pos
-            n_inv += 1
-    state[_S_ANCHOR] = anchor
-    state[_S_HAS_ANCHOR] = has_anchor
-    state[_S_NDIG] = ndig
-    state[_S_NAN] = nan
-    state[_S_POVF_COUNT] = povf
-    state[_S_LAST_EDGE:_S_LAST_SEQ] = last_e
-    state[_S_LAST_SEQ:_S_LAST_AN] = last_q
-    state[_S_LAST_AN:_S_SIZE] = last_a
-    cnt[0], cnt[1], cnt[2], cnt[3], cnt[4] = n_hb, n_ov, n_hd, n_inv, n_an
-    return i
+    return decode_kernels
 
 
 def _as_words(data: object) -> np.ndarray:
@@ -510,10 +274,11 @@ class _Segment:
         self.an_parts: list[np.ndarray] = []
 
     def run(self, words: WordArray, lo: int, hi: int, state: IntArray, out: SegmentOut) -> None:
+        K = _kernels()
         e_pos, e_tick, e_level, e_seq, a_pos, a_tick, a_code = out
         i = lo
         while True:
-            i = _decode(words, i, hi, state, e_pos, e_tick, e_level, e_seq, a_pos, a_tick,
+            i = K.decode(words, i, hi, state, e_pos, e_tick, e_level, e_seq, a_pos, a_tick,
                         a_code, self.hb_pos, self.hb_tick, self.ov, self.hd, self.inv,
                         self.an_buf, self.cnt, self.firsts)
             self.an_parts.append(self.an_buf[:self.cnt[4]].copy())
@@ -544,14 +309,15 @@ def _decode_chunk(words: np.ndarray, state: np.ndarray) -> Decoded:
     """Decode one chunk with `state` carried in and out. Large inputs are decoded as two
     segments on two threads (split at a heartbeat, which anchors time by itself), then joined
     so the result equals the sequential decode exactly."""
+    K = _kernels()
     n = words.size
     split = _split_point(words) if n >= _PARALLEL_MIN_WORDS else 0
     bounds = [(0, split), (split, n)] if split else [(0, n)]
     hists = [np.zeros(256, np.int64) for _ in bounds]
     if split:
-        last_hdr = list(_pool().map(lambda k: _histogram(words, *bounds[k], hists[k]), range(2)))
+        last_hdr = list(_pool().map(lambda k: K.histogram(words, *bounds[k], hists[k]), range(2)))
     else:
-        _histogram(words, 0, n, hists[0])
+        K.histogram(words, 0, n, hists[0])
     segs = [_Segment(h) for h in hists]
     if split and segs[1].n_header:
         # a re-arm in the second half: its header resets history; decode sequentially
@@ -564,19 +330,19 @@ def _decode_chunk(words: np.ndarray, state: np.ndarray) -> Decoded:
     bufs: Buffers = (np.empty(ne, np.int64), np.empty(ne, np.uint8), np.empty(ne, np.uint16),
                      np.empty(na, np.int64), np.empty(na, np.int16))
     outs: list[SegmentOut] = [(e_off.copy(), *bufs[:3], a_off.copy(), *bufs[3:])]
-    pos0 = int(state[_S_POS])
+    pos0 = int(state[ST.POS])
     if split:
-        st2 = new_state(int(state[_S_HB_PERIOD]))
-        st2[_S_POS] = pos0
+        st2 = new_state(int(state[ST.HB_PERIOD]))
+        st2[ST.POS] = pos0
         if split >= 2 and (words[split - 1] >> np.uint64(60)) == TAG_HEARTBEAT and \
                 (words[split - 2] >> np.uint64(60)) == TAG_OVERFLOW:
             # the split heartbeat is the one that waited during an overflow: segment 2 must
             # know the record's heartbeat before it, as the sequential decode does
             raw = np.int64(words[split] & np.uint64(TIMESTAMP_MASK))
             rec = np.int64(words[split - 1] & np.uint64(TIMESTAMP_MASK))
-            st2[_S_LAST_HB] = _extend(raw, rec, 60)
-            st2[_S_REC_HB_POS] = pos0 + split - 1
-        st2[_S_NDIG], st2[_S_NAN] = _header_context(words, last_hdr[0], state)
+            st2[ST.LAST_HB] = K.extend(raw, rec, 60)
+            st2[ST.REC_HB_POS] = pos0 + split - 1
+        st2[ST.NDIG], st2[ST.NAN] = _header_context(words, last_hdr[0], state)
         e_lo, a_lo = e_off + segs[0].n_edge, a_off + segs[0].n_analog
         outs.append((e_lo.copy(), *bufs[:3], a_lo.copy(), *bufs[3:]))
         jobs = [(0, 0, split, state), (1, split, n, st2)]
@@ -588,7 +354,7 @@ def _decode_chunk(words: np.ndarray, state: np.ndarray) -> Decoded:
         segs[0].run(words, 0, n, state, outs[0])
         anomalies = segs[0].anomalies()
         e_n, a_n = outs[0][0] - e_off, outs[0][4] - a_off
-    state[_S_POS] = pos0 + n
+    state[ST.POS] = pos0 + n
     e_tick, e_level, e_seq, a_tick, a_code = bufs
     ov = np.concatenate([sg.take("ov", 1) for sg in segs])
     hd = np.concatenate([sg.take("hd", 2) for sg in segs])
@@ -623,7 +389,7 @@ def _header_context(words: np.ndarray, last: int, state: np.ndarray) -> tuple[in
     """Channel counts in force after the first segment: those of its last valid header
     (index `last`, -1 for none), else the state's."""
     if last < 0:
-        return int(state[_S_NDIG]), int(state[_S_NAN])
+        return int(state[ST.NDIG]), int(state[ST.NAN])
     w = int(words[last])
     return (w >> 47) & 0x1F, (w >> 43) & 0xF
 
@@ -659,21 +425,23 @@ def _join(words: WordArray, split: int, st1: IntArray, st2: IntArray, segs: list
     split) are added; `state` receives the sequential end state. Segment 2 wrote channel c's
     edges at [e_lo[c], outs[1][0][c]) and its analog samples at [a_lo[c], outs[1][4][c]).
     Returns all anomalies in stream order."""
+    K = _kernels()
     e_tick, e_level, e_seq, a_tick, a_code = bufs
     s1, s2 = segs
     e_hi, a_hi = outs[1][0], outs[1][4]
-    base = int(st1[_S_POS])
+    base = int(st1[ST.POS])
     seam: list[list[int]] = []
     hb_raw = int(words[split] & np.uint64(TIMESTAMP_MASK))
     shift = 0
-    if st1[_S_HAS_ANCHOR]:
-        a1 = int(st1[_S_ANCHOR])
-        hb_ext = int(_extend(np.int64(a1), np.int64(hb_raw), 60))
+    if st1[ST.HAS_ANCHOR]:
+        a1 = int(st1[ST.ANCHOR])
+        hb_ext = int(K.extend(np.int64(a1), np.int64(hb_raw), 60))
         shift = hb_ext - hb_raw
         if hb_ext < a1 - (1 << 32) or hb_ext > a1 + (1 << 32):
             seam.append([5, -1, base + split, a1, hb_ext, 1])
-        lhb, per = int(st1[_S_LAST_HB]), int(st1[_S_HB_PERIOD])
-        if per > 0 and lhb != _NONE and st1[_S_OVF_SINCE_HB] == 0 and 2 * (hb_ext - lhb) > 3 * per:
+        lhb, per = int(st1[ST.LAST_HB]), int(st1[ST.HB_PERIOD])
+        late = 2 * (hb_ext - lhb) > 3 * per
+        if per > 0 and lhb != ST.NONE and st1[ST.OVF_SINCE_HB] == 0 and late:
             seam.append([4, -1, base + split, lhb, hb_ext, 0])
     an2 = s2.anomalies()
     if shift:
@@ -688,32 +456,32 @@ def _join(words: WordArray, split: int, st1: IntArray, st2: IntArray, segs: list
         j = int(s2.firsts[c])
         if j >= 0:
             t, sq = int(e_tick[e_lo[c]]), int(e_seq[e_lo[c]])
-            last, lseq = int(st1[_S_LAST_EDGE + c]), int(st1[_S_LAST_SEQ + c])
+            last, lseq = int(st1[ST.LAST_EDGE + c]), int(st1[ST.LAST_SEQ + c])
             if t < last:
                 seam.append([1, c, base + j, last, t, 1])
             if lseq >= 0 and (sq - lseq - 1) & SEQ_MASK:
                 seam.append([3, c, base + j, last, t, (sq - lseq - 1) & SEQ_MASK])
         j = int(s2.firsts[16 + c])
         if j >= 0:
-            t, last = int(a_tick[a_lo[c]]), int(st1[_S_LAST_AN + c])
+            t, last = int(a_tick[a_lo[c]]), int(st1[ST.LAST_AN + c])
             if t < last:
                 seam.append([2, c, base + j, last, t, 1])
     # the sequential end state: segment 2's, shifted; channels it never saw keep segment 1's
     state[:] = st2
-    state[_S_POS] = st1[_S_POS]
-    for b, none in ((_S_LAST_EDGE, _NONE), (_S_LAST_SEQ, -1), (_S_LAST_AN, _NONE)):
+    state[ST.POS] = st1[ST.POS]
+    for b, none in ((ST.LAST_EDGE, ST.NONE), (ST.LAST_SEQ, -1), (ST.LAST_AN, ST.NONE)):
         for c in range(MAX_CHANNELS):
             if st2[b + c] == none:
                 state[b + c] = st1[b + c]
-            elif b != _S_LAST_SEQ:
+            elif b != ST.LAST_SEQ:
                 state[b + c] = st2[b + c] + shift
-    state[_S_ANCHOR] = st2[_S_ANCHOR] + shift
+    state[ST.ANCHOR] = st2[ST.ANCHOR] + shift
     if len(s2.ov) == 1:   # segment 2 held no overflow word: segment 1's record fields stand
-        state[_S_POVF_TS], state[_S_POVF_POS] = st1[_S_POVF_TS], st1[_S_POVF_POS]
-    if st2[_S_LAST_HB] != _NONE:
-        state[_S_LAST_HB] = st2[_S_LAST_HB] + shift
-    if st2[_S_REC_HB_POS] == -2:   # segment 2 held no overflow record
-        state[_S_REC_HB_POS] = st1[_S_REC_HB_POS]
+        state[ST.POVF_TS], state[ST.POVF_POS] = st1[ST.POVF_TS], st1[ST.POVF_POS]
+    if st2[ST.LAST_HB] != ST.NONE:
+        state[ST.LAST_HB] = st2[ST.LAST_HB] + shift
+    if st2[ST.REC_HB_POS] == -2:   # segment 2 held no overflow record
+        state[ST.REC_HB_POS] = st1[ST.REC_HB_POS]
     allan = np.concatenate([s1.anomalies(), np.asarray(seam, np.int64).reshape(-1, 6), an2])
     # sequential order: by word position; a word's seam checks come before its own checks
     return allan[np.argsort(allan[:, 2], kind="stable")]
@@ -746,7 +514,7 @@ class StreamDecoder:
     @property
     def position(self) -> int:
         """Words consumed so far."""
-        return int(self.state[_S_POS])
+        return int(self.state[ST.POS])
 
     def feed(self, data: object) -> Decoded:
         """Decode one chunk: uint64 words, or bytes (a trailing partial word is kept)."""
@@ -762,14 +530,14 @@ class StreamDecoder:
     def finish(self) -> Decoded | None:
         """Flush: resolve an overflow word left without its heartbeat at the end of the stream,
         and count a trailing partial word as invalid. None if nothing was pending."""
-        pending = self.state[_S_POVF_COUNT] >= 0
+        pending = self.state[ST.POVF_COUNT] >= 0
         partial = len(self._partial) > 0
         if not pending and not partial:
             return None
         # An invalid tag-0 word resolves the pending overflow inside the kernel.
         pos = self.position
         out = _decode_chunk(np.zeros(1, np.uint64), self.state)
-        self.state[_S_POS] = pos + (1 if partial else 0)
+        self.state[ST.POS] = pos + (1 if partial else 0)
         self._partial = b""
         inv = out.invalid if partial else out.invalid[:0]
         return Decoded(n_words=1 if partial else 0, edges=out.edges, analog=out.analog,
