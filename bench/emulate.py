@@ -152,7 +152,7 @@ def _hour(sc: Scenario, seconds: float) -> dict:
     marks = sorted({60.0, 600.0, 1800.0, seconds} | {m for m in (10.0,) if m < seconds})
     words = 0
     c0, w0 = time.process_time(), time.perf_counter()
-    clock = s._em.clock
+    clock = s.emulation.clock
     while True:
         rem = fifo.read(0, 0).elements_remaining
         if rem == 0:
@@ -161,7 +161,7 @@ def _hour(sc: Scenario, seconds: float) -> dict:
             rem = 1
         words += fifo.read(min(rem, 1 << 17), 1000).data.size
         s.truth.drain()
-        t_emu = s._em.now / clock
+        t_emu = s.emulation.now / clock
         while marks and t_emu >= marks[0] - 1e-9:
             rss[f"{marks.pop(0):g}s"] = round(_rss_mb(), 1)
     s.close()

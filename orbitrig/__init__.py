@@ -29,6 +29,7 @@ if TYPE_CHECKING:
     from orbitrig.analysis.diagnosis import Diagnosis
     from orbitrig.analysis.orbit import Orbit
     from orbitrig.calibration.table import CalibrationTable
+    from orbitrig.fpga.board import EmulatedBoard, FpgaSession
     from orbitrig.fpga.errors import OrbitrigError
     from orbitrig.fpga.rig import Rig
     from orbitrig.fpga.words import Edges, Samples
@@ -55,12 +56,14 @@ _WHERE = {
     "Recording": "orbitrig.host.recording",
     "CalibrationTable": "orbitrig.calibration.table",
     "Orbit": "orbitrig.analysis.orbit", "Diagnosis": "orbitrig.analysis.diagnosis",
+    "FpgaSession": "orbitrig.fpga.board", "EmulatedBoard": "orbitrig.fpga.board",
     "Rig": "orbitrig.fpga.rig", "Edges": "orbitrig.fpga.words", "Samples": "orbitrig.fpga.words",
     "OrbitrigError": "orbitrig.fpga.errors",
 }
 
 __all__ = ["AcquisitionSummary", "BoardSession", "CalibrationOptions", "CalibrationRun",
-           "CalibrationTable", "Diagnosis", "DiagnosisOptions", "DiagnosisRun", "Edges", "Orbit",
+           "CalibrationTable", "Diagnosis", "DiagnosisOptions", "DiagnosisRun", "Edges",
+           "EmulatedBoard", "FpgaSession", "Orbit",
            "OrbitOptions", "OrbitrigError", "Recording", "RecordingArrays", "Rig", "Samples",
            "__version__", "acquire", "apply_table", "calibrate", "diagnose", "load_rig",
            "load_table", "open_recording", "open_session", "orbit", "read_recording", "record",

@@ -27,7 +27,7 @@ hook                                where it acts (and the faults it is meant fo
 ==================================  ==============================================================
 
 Every fault is deterministic (seeded) and independent of how the emulator cuts time into steps,
-so ``orbitrig.sim.emulator.generate_words`` gives the stream a host must record
+so ``orbitrig.sim.emulation.generate_words`` gives the stream a host must record
 (docs/explanation/reliability.md).
 """
 
