@@ -23,8 +23,6 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from orbitrig.sim.errors import SimError
 
 if TYPE_CHECKING:
@@ -52,12 +50,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _emit(obj: dict[str, Any]) -> None:
+    import numpy as np
+
     print(json.dumps(obj, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else
                      o.item() if isinstance(o, np.generic) else str(o)), flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the subcommand (errors are SimError subclasses, printed by the CLI as one line)."""
+    import numpy as np
+
     from orbitrig.sim.physics.model import build_model
     from orbitrig.sim.physics.motion_file import write_motion_file
     try:
