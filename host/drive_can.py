@@ -43,20 +43,17 @@ from typing import Any, cast
 import can
 import cantools
 
+from orbitrig.host.drive_defaults import RAD_S_PER_RPM as RAD_S_PER_RPM
+from orbitrig.host.drive_defaults import SIMULATED_DRIVE_TIMEOUT_S as SIMULATED_DRIVE_TIMEOUT_S
 from orbitrig.host.errors import DriveError, DriveFault, DriveHeartbeatLost, DriveTimeout
 
 DBC_PATH = Path(__file__).with_name("data") / "drive.dbc"
-RAD_S_PER_RPM = 2.0 * math.pi / 60.0
 SIMULATOR_GROUP = "orbitrig.simulators"
 _FAULT_STATE = 4                  # the DBC's State "Fault"
 _SAME_CLOCK_S = 60.0              # frame stamps this close to the host clock are on it
 _RECENT_SAMPLES = 4096            # samples a waiter can still catch up on (~40 s at 10 ms)
 _RECV_POLL_S = 0.05               # the receive thread's longest wait (how fast close() ends it)
 
-#: Default heartbeat and online timeouts, s, where this process also runs the simulated drive
-#: (``DriveHook``/``orbitrig drive --sim``): its frames then wait for this process's CPU, so on a
-#: loaded machine a gap of half a second says nothing about a cable or a power stage.
-SIMULATED_DRIVE_TIMEOUT_S = 5.0
 
 @dataclass(frozen=True)
 class DriveSample:

@@ -15,18 +15,15 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from orbitrig.fpga.rig import Rig
 from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json
-from orbitrig.host.drive_can import (
-    RAD_S_PER_RPM,
-    SIMULATED_DRIVE_TIMEOUT_S,
-    Drive,
-    DriveSample,
-    start_simulated_drive,
-)
+from orbitrig.host.drive_defaults import RAD_S_PER_RPM, SIMULATED_DRIVE_TIMEOUT_S
 from orbitrig.host.errors import DriveError
+
+if TYPE_CHECKING:
+    from orbitrig.host.drive_can import Drive, DriveSample
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -87,7 +84,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(func=run_reset)
 
 
-def _bus(args: argparse.Namespace) -> dict:
+def _bus(args: argparse.Namespace) -> dict[str, Any]:
+    from orbitrig.fpga.rig import Rig
+
     rig_drive = None
     if args.rig is not None:
         rig = Rig.from_toml(args.rig)
@@ -111,6 +110,8 @@ class _Session:
     """The drive (and the simulated one, with --sim) for one command."""
 
     def __init__(self, args: argparse.Namespace) -> None:
+        from orbitrig.host.drive_can import Drive, start_simulated_drive
+
         self.bus = _bus(args)
         # a drive simulated in this process waits for its CPU (see orbitrig.host.drive_can)
         sim_default = SIMULATED_DRIVE_TIMEOUT_S if args.sim else None
