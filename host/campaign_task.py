@@ -23,7 +23,7 @@ from orbitrig.fpga.errors import OrbitrigError
 from orbitrig.host.errors import ManifestError
 
 if TYPE_CHECKING:
-    from orbitrig.host.pipeline import DiagnosisOptions, OrbitOptions
+    from orbitrig.host.options import DiagnosisOptions, OrbitOptions
 
 #: harmonics of the fault order whose energies go in the table (Fig. 23–24 show 1..10)
 TABLE_HARMONICS = tuple(range(1, 11))
@@ -33,7 +33,7 @@ def manifest_options(options: dict[str, Any]) -> tuple[DiagnosisOptions, OrbitOp
     """The diagnosis and orbit options of a manifest's ``[diagnosis]`` values (the options of
     ``orbitrig diagnose`` by their key names; ``probe_notch``/``orbit_notch`` lists of
     ``LO:HI`` strings, ``fault_method`` "comb" or a harmonic number)."""
-    from orbitrig.host.pipeline import DiagnosisOptions, OrbitOptions
+    from orbitrig.host.options import DiagnosisOptions, OrbitOptions
 
     return (DiagnosisOptions.from_mapping(options, names="keys"),
             OrbitOptions.from_mapping(options))

@@ -34,8 +34,8 @@ if TYPE_CHECKING:
     from orbitrig.fpga.rig import Rig
     from orbitrig.fpga.words import Edges, Samples
     from orbitrig.host.acquire import AcquisitionSummary, acquire, record
-    from orbitrig.host.pipeline import (CalibrationOptions, CalibrationRun, DiagnosisOptions,
-                                        DiagnosisRun, OrbitOptions, RecordingArrays, calibrate,
+    from orbitrig.host.options import CalibrationOptions, DiagnosisOptions, OrbitOptions
+    from orbitrig.host.pipeline import (CalibrationRun, DiagnosisRun, RecordingArrays, calibrate,
                                         diagnose, orbit, read_recording)
     from orbitrig.host.recording import Recording
     from orbitrig.host.rio import BoardSession, open_session
@@ -47,9 +47,9 @@ _WHERE = {
     "run_campaign": "orbitrig._api",
     "read_recording": "orbitrig.host.pipeline", "calibrate": "orbitrig.host.pipeline",
     "orbit": "orbitrig.host.pipeline", "diagnose": "orbitrig.host.pipeline",
-    "RecordingArrays": "orbitrig.host.pipeline", "CalibrationOptions": "orbitrig.host.pipeline",
-    "CalibrationRun": "orbitrig.host.pipeline", "OrbitOptions": "orbitrig.host.pipeline",
-    "DiagnosisOptions": "orbitrig.host.pipeline", "DiagnosisRun": "orbitrig.host.pipeline",
+    "RecordingArrays": "orbitrig.host.pipeline", "CalibrationRun": "orbitrig.host.pipeline",
+    "DiagnosisRun": "orbitrig.host.pipeline", "CalibrationOptions": "orbitrig.host.options",
+    "OrbitOptions": "orbitrig.host.options", "DiagnosisOptions": "orbitrig.host.options",
     "open_session": "orbitrig.host.rio", "BoardSession": "orbitrig.host.rio",
     "acquire": "orbitrig.host.acquire", "record": "orbitrig.host.acquire",
     "AcquisitionSummary": "orbitrig.host.acquire",

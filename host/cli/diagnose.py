@@ -24,7 +24,7 @@ from orbitrig.host.errors import OutputError
 
 if TYPE_CHECKING:
     from orbitrig.analysis.diagnosis import Diagnosis
-    from orbitrig.host.pipeline import DiagnosisOptions
+    from orbitrig.host.options import DiagnosisOptions
 
 #: the options of add_diagnosis_args, by their argparse names
 DIAGNOSIS_DESTS = ("bearing", "ring", "fault_order", "search_halfwidth", "fault_method",
@@ -62,7 +62,7 @@ def add_diagnosis_args(p: argparse.ArgumentParser) -> None:
 
 def diagnosis_options(args: argparse.Namespace) -> DiagnosisOptions:
     """The diagnosis options of a parsed command line (malformed values: ``UsageError``)."""
-    from orbitrig.host.pipeline import DiagnosisOptions
+    from orbitrig.host.options import DiagnosisOptions
 
     return DiagnosisOptions.from_mapping({k: getattr(args, k) for k in DIAGNOSIS_DESTS})
 

@@ -19,7 +19,7 @@ from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import check_output, emit_json, save_png
 
 if TYPE_CHECKING:
-    from orbitrig.host.pipeline import OrbitOptions
+    from orbitrig.host.options import OrbitOptions
 
 
 def add_calibration_args(p: argparse.ArgumentParser) -> None:
@@ -39,7 +39,7 @@ def add_calibration_args(p: argparse.ArgumentParser) -> None:
 
 def orbit_options(args: argparse.Namespace) -> OrbitOptions:
     """The orbit options of a parsed command line."""
-    from orbitrig.host.pipeline import OrbitOptions
+    from orbitrig.host.options import OrbitOptions
 
     return OrbitOptions(exact=args.exact, interpolation=args.interpolation, rate_hz=args.rate,
                         ignore_serial=args.ignore_serial)
