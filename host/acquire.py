@@ -260,11 +260,11 @@ def _stream(board: BoardSession, q: queue.Queue[QueueItem], reader: DmaReader, r
                 writer.append_truth(item[1])
             elif kind == "end":
                 rec.finish(item[2])
-                display.update(rec.figures(duration_s))
+                display.update(rec.live_status(duration_s))
                 return (reason or item[1]), None
             elif kind == "error":
                 rec.finish(item[2])
-                display.update(rec.figures(duration_s))
+                display.update(rec.live_status(duration_s))
                 exc = item[1]
                 return "error", (exc if isinstance(exc, HostError) else AcquisitionError(
                     f"{board.resource}: reading the DMA FIFO failed "
@@ -281,7 +281,7 @@ def _stream(board: BoardSession, q: queue.Queue[QueueItem], reader: DmaReader, r
             writer.flush()
             next_flush = now + t.flush_interval_s
         if now >= next_status:
-            fig = rec.figures(duration_s)
+            fig = rec.live_status(duration_s)
             fig.stopping = reason
             display.update(fig)
             next_status = now + t.status_interval_s

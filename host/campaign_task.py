@@ -4,7 +4,7 @@ travel to any worker, and it never raises for a failure of its item: the row the
 ``status = "failed"`` with a one-line ``error``, and the other items carry on.
 
 The steps are those of ``orbitrig acquire`` (resource ``sim:<scenario>``, fast pacing) and
-``orbitrig diagnose`` (the same functions, the same options), so a campaign's figures equal
+``orbitrig diagnose`` (the same functions, the same options), so a campaign's results equal
 what the commands give for the same recording and options.
 """
 
@@ -137,14 +137,14 @@ def _run(spec: dict, reference: dict | None) -> dict[str, Any]:
         out["calibration_table"] = str(path)
         calibration = str(path)
     run = pipeline.diagnose(arrays, calibration, d_options, o_options)
-    d, figures = run.diagnosis, run.summary
+    d, summary = run.diagnosis, run.summary
     out["analyse_s"] = time.perf_counter() - t
     f0 = d.fault_order_used
     out.update({
-        "calibration": figures["calibration"], "duration_s": figures["duration_s"],
-        "speed_rpm": figures["speed_rpm"], "n_revs": figures["n_revs"],
-        "samples_per_rev": figures["samples_per_rev"],
-        "condition_number": figures["condition_number"],
+        "calibration": summary["calibration"], "duration_s": summary["duration_s"],
+        "speed_rpm": summary["speed_rpm"], "n_revs": summary["n_revs"],
+        "samples_per_rev": summary["samples_per_rev"],
+        "condition_number": summary["condition_number"],
         "fault_order_theoretical": d.fault.theoretical,
         "fault_order_estimated": d.fault.estimated, "fault_detected": bool(d.fault.detected),
         "fault_peak_ratio": d.fault.peak_ratio, "fault_order_used": f0,
@@ -155,7 +155,7 @@ def _run(spec: dict, reference: dict | None) -> dict[str, Any]:
     out.update(_source_columns("angle", d.angle, f0))
     if d.probes is not None:
         out.update(_source_columns("probe", d.probes, f0))
-    tr = figures.get("truth")
+    tr = summary.get("truth")
     if tr:
         out["truth_fault_order"] = tr.get("fault_order")
         out["truth_defect_angle_deg"] = tr.get("defect_angle_deg")

@@ -113,7 +113,7 @@ def _um(v: float) -> str:
     return f"{v * 1e6:.3f}"
 
 
-def figures_table(runs: Sequence[tuple[str, Diagnosis]]) -> list[list[str]]:
+def summary_table(runs: Sequence[tuple[str, Diagnosis]]) -> list[list[str]]:
     """The key figures of each run and source as table rows (header first)."""
     rows = [["run", "source", "fault order f̂0", "cage order", "L (µm)", "defect axis (°)",
              "larger excursions (°)", "I", "residual RMS (µm)"]]
@@ -200,7 +200,7 @@ def diagnosis_report(path: str | Path, title: str, runs: Sequence[Run],
     """Write the report of one or more diagnosed runs (summary table, per-run facts and
     figures, comparison figures); returns the files written (HTML first, then PNGs)."""
     named = [(r.name, r.diagnosis) for r in runs]
-    sections = [Section("Summary", [_READING], figures_table(named))]
+    sections = [Section("Summary", [_READING], summary_table(named))]
     for r in runs:
         d = r.diagnosis
         facts = [["item", "value"]] + [[k, v] for k, v in r.facts]

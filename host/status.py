@@ -17,7 +17,7 @@ from rich.text import Text
 
 
 @dataclass
-class LiveFigures:
+class LiveStatus:
     """What the status shows (rates over the last second or so)."""
 
     elapsed_s: float = 0.0                 # capture time since arm (s, from the word stream)
@@ -48,8 +48,8 @@ class QuietStatus:
     def __exit__(self, *exc: object) -> None:
         return None
 
-    def update(self, fig: LiveFigures) -> None:
-        """Show new figures (nothing here)."""
+    def update(self, fig: LiveStatus) -> None:
+        """Show new status values (nothing here)."""
 
     def warn(self, message: str) -> None:
         """Show a warning (kept, not shown)."""
@@ -78,7 +78,7 @@ class StatusDisplay(QuietStatus):
         self._live: Live | None = None
         self._plain_every = plain_every_s
         self._last_plain = 0.0
-        self._fig = LiveFigures()
+        self._fig = LiveStatus()
 
     def __enter__(self) -> StatusDisplay:
         if self.console.is_terminal:
@@ -97,8 +97,8 @@ class StatusDisplay(QuietStatus):
         else:
             self.console.print(self._line(), highlight=False, soft_wrap=True)
 
-    def update(self, fig: LiveFigures) -> None:
-        """Show new figures."""
+    def update(self, fig: LiveStatus) -> None:
+        """Show new status values."""
         self._fig = fig
         if self._live is not None:
             self._live.update(self._render())

@@ -1,7 +1,7 @@
 """Turning the stream into a recording (:class:`StreamRecorder`): each chunk of DMA words is
 appended to the recording as read, decoded incrementally with ``orbitrig.fpga.words.StreamDecoder``
 (the one codec) into the edge and analog views, and every anomaly becomes an event in
-``/events`` and a rate-limited warning; the live figures of the status display are kept here.
+``/events`` and a rate-limited warning; the live status values of the display are kept here.
 """
 
 from __future__ import annotations
@@ -18,14 +18,14 @@ from orbitrig.host.acquire_tuning import Tuning
 from orbitrig.host.edge_checks import EdgeTiming
 from orbitrig.host.recording_format import event_row, make_events
 from orbitrig.host.recording_writer import RecordingWriter
-from orbitrig.host.status import LiveFigures, QuietStatus
+from orbitrig.host.status import LiveStatus, QuietStatus
 
 _EVENT_OF_ANOMALY = np.array([k.encode() for k in W.ANOMALY_KINDS], dtype="S24")
 _WARN_EVERY_S = 1.0
 
 
 class StreamRecorder:
-    """Decodes chunks, writes them and their events, and keeps the live figures."""
+    """Decodes chunks, writes them and their events, and keeps the live status values."""
 
     def __init__(self, rig: Rig, writer: RecordingWriter, *, clock_hz: float, start_tick: int,
                  heartbeat_ticks: int, tuning: Tuning, status: QuietStatus,
@@ -302,14 +302,14 @@ class StreamRecorder:
                                            "(nifpga FifoTimeoutError)"))
             self._timeout_run = 0
 
-    # -- figures ----------------------------------------------------------------------------
+    # -- live status -------------------------------------------------------------------------
     @property
     def elapsed_s(self) -> float:
         """Capture time since arm (s)."""
         return self.secs(self.now_tick)
 
-    def figures(self, duration_s: float | None) -> LiveFigures:
-        """Live figures; rates over the last ~1 s."""
+    def live_status(self, duration_s: float | None) -> LiveStatus:
+        """Live status values; rates over the last ~1 s."""
         now = time.monotonic()
         snap = (now, self.words, self.last_tick, dict(self.edges))
         self._history.append(snap)
@@ -323,7 +323,7 @@ class StreamRecorder:
         wps = (self.words - old[1]) / dt_wall if dt_wall > 0 else 0.0
         eps = {k: ((v - old[3][k]) / dt_cap if dt_cap > 0 else 0.0) for k, v in self.edges.items()}
         rpm = {k: 60.0 * r / self.epr[k] for k, r in eps.items()}
-        return LiveFigures(
+        return LiveStatus(
             elapsed_s=self.elapsed_s, duration_s=duration_s, words=self.words, words_per_s=wps,
             edges_per_s=eps, rpm=rpm, fifo_fill=self.fifo_words / self.depth,
             fifo_words=self.fifo_words, overflow_events=self.overflows,

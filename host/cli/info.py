@@ -75,7 +75,6 @@ def _print(rec: Recording, info: dict[str, Any], list_events: bool) -> None:
                                else "; ".join(info["problems"])))
     if list_events:
         for e in rec.events:
-            t0 = (int(e["tick_start"]) - rec.start_tick) / rec.clock_hz \
-                if e["tick_start"] >= 0 else float("nan")
+            t0 = float(rec.seconds(e["tick_start"])) if e["tick_start"] >= 0 else float("nan")
             print(f"    {e['kind'].decode():20s} t={t0:12.6f} s  ch={int(e['channel']):3d}  "
                   f"count={int(e['count']):8d}  {e['message'].decode('utf-8', 'replace')}")

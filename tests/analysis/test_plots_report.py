@@ -17,7 +17,7 @@ from orbitrig.host.report import (
     Section,
     comparison_images,
     diagnosis_images,
-    figures_table,
+    summary_table,
     render_html,
     write_report,
 )
@@ -54,7 +54,7 @@ def test_every_figure_renders(runs):
 def test_report_is_self_contained_and_escaped(runs, tmp_path):
     named = [(n, d) for n, _, d in runs]
     imgs = diagnosis_images("defect <2.8 mm>", runs[1][2]) + comparison_images(named)
-    table = figures_table(named)
+    table = summary_table(named)
     assert table[0][0] == "run" and len(table) == 1 + 2 * 2
     sec = [Section("Summary", ["a < b & c"], table, imgs)]
     out = write_report(tmp_path / "r" / "report.html", "Test <report>", sec,

@@ -6,9 +6,9 @@ import io
 
 from rich.console import Console
 
-from orbitrig.host.status import LiveFigures, StatusDisplay
+from orbitrig.host.status import LiveStatus, StatusDisplay
 
-FIG = LiveFigures(elapsed_s=12.5, duration_s=60.0, words=1_490_000, words_per_s=119_300.0,
+FIG = LiveStatus(elapsed_s=12.5, duration_s=60.0, words=1_490_000, words_per_s=119_300.0,
                   edges_per_s={"s0": 6400.0, "s120": 6400.0, "s240": 0.0},
                   rpm={"s0": 500.0, "s120": 500.0, "s240": 0.0}, fifo_fill=0.85,
                   fifo_words=891_289, overflow_events=2, dropped_events=340, invalid_words=1,
