@@ -14,6 +14,8 @@ FIFO; ``configure`` is refused while the FIFO is started; a closed session raise
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import math
 import threading
 import time
@@ -179,7 +181,7 @@ class MemoryWordFifo:
         return f"<{type(self._board).__name__} DMA FIFO {self.name}>"
 
 
-class MemoryBoard:
+class MemoryBoard(ABC):
     """The Session shape over a board held in memory; subclasses give it its behaviour.
 
     A subclass implements :meth:`read_register` and :meth:`write_register` (taking
@@ -198,17 +200,18 @@ class MemoryBoard:
         self.fifos: dict[str, MemoryWordFifo] = {DMA_FIFO_NAME: self.words_fifo}
 
     # -- what a subclass says ------------------------------------------------------------
+    @abstractmethod
     def read_register(self, name: str) -> int:
         """Answer ``registers[name].read()``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def write_register(self, name: str, value: int) -> None:
         """Carry out ``registers[name].write(value)``."""
-        raise NotImplementedError
 
     def produce(self, fifo: MemoryWordFifo, n: int, timeout_ms: int) -> None:
         """Before a read of ``n`` words looks at the buffer (under the lock): run the board as
         far as it goes now. Default: nothing."""
+        return None
 
     def read_fails(self, fifo: MemoryWordFifo) -> bool:
         """Whether this read is to time out whatever is buffered (an injected fault)."""
@@ -221,6 +224,7 @@ class MemoryBoard:
 
     def before_transfer_change(self, fifo: MemoryWordFifo) -> None:
         """Before the DMA transfer starts or stops (under the lock). Default: nothing."""
+        return None
 
     # -- the session ---------------------------------------------------------------------
     @property
