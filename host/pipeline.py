@@ -25,8 +25,6 @@ from orbitrig.host.errors import OutputError, UsageError
 from orbitrig.host.options import CalibrationOptions as CalibrationOptions
 from orbitrig.host.options import DiagnosisOptions as DiagnosisOptions
 from orbitrig.host.options import OrbitOptions as OrbitOptions
-from orbitrig.host.options import parse_band as parse_band
-from orbitrig.host.options import parse_harmonics as parse_harmonics
 from orbitrig.host.recording import Recording, Truth
 
 if TYPE_CHECKING:
@@ -38,8 +36,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CalibrationOptions", "CalibrationRun", "DiagnosisOptions", "DiagnosisRun", "OrbitOptions",
-    "RecordingArrays", "calibrate", "diagnose", "orbit", "orbit_with_table", "parse_band",
-    "parse_harmonics",
+    "RecordingArrays", "arrays_of", "calibrate", "diagnose", "orbit", "orbit_with_table",
     "probe_orbit_of", "read_recording", "recording_notes", "speed_rpm", "table_for",
 ]
 
@@ -152,7 +149,8 @@ def read_recording(path: str | Path, sensors: Sequence[str] | None = None,
                                gap_summary=summary, notes=notes)
 
 
-def _arrays(recording: RecordingArrays | str | Path) -> RecordingArrays:
+def arrays_of(recording: RecordingArrays | str | Path) -> RecordingArrays:
+    """``recording`` itself when it is already read, else :func:`read_recording` of the path."""
     return recording if isinstance(recording, RecordingArrays) else read_recording(recording)
 
 
@@ -201,7 +199,7 @@ def calibrate(recording: RecordingArrays | str | Path,
     from orbitrig.calibration.procedure import estimate_from_edges, make_table
     from orbitrig.calibration.defaults import KNOTS_PER_REV
 
-    arrays = _arrays(recording)
+    arrays = arrays_of(recording)
     method = options.method or ("joint" if len(arrays.edges) > 1 else "single")
     est = estimate_from_edges(
         arrays.rig, arrays.edges, arrays.start_tick, arrays.clock_hz, method=method,
@@ -245,7 +243,7 @@ def orbit(recording: RecordingArrays | str | Path,
 
     ``calibration``: a table, a table file, ``"none"`` (nominal edge angles) or None (estimate one
     from the recording itself, see :func:`table_for`)."""
-    arrays = _arrays(recording)
+    arrays = arrays_of(recording)
     table, _ = table_for(arrays, calibration, options.ignore_serial)
     return orbit_with_table(arrays, table, options)
 
@@ -441,7 +439,7 @@ def diagnose(recording: RecordingArrays | str | Path,
     defect direction and the spectral indicator I, from the angle sensors and the probes."""
     from orbitrig.analysis.diagnosis import diagnose as diagnose_orbit
 
-    arrays = _arrays(recording)
+    arrays = arrays_of(recording)
     settings, bearing, ring = options.settings(arrays.rig)
     table, cal_text = table_for(arrays, calibration, orbit_options.ignore_serial)
     result = orbit_with_table(arrays, table, orbit_options)

@@ -50,9 +50,9 @@ def apply_table(recording: RecordingArrays | str | Path, table: CalibrationTable
     """Every sensor's calibrated angle samples (``.t`` in s, ``.angle`` in rad, unwrapped) of a
     recording; ``table`` None gives the nominal edge angles."""
     from orbitrig.calibration.procedure import angles_from_edges
-    from orbitrig.host.pipeline import RecordingArrays, read_recording
+    from orbitrig.host.pipeline import arrays_of
 
-    arrays = recording if isinstance(recording, RecordingArrays) else read_recording(recording)
+    arrays = arrays_of(recording)
     return angles_from_edges(arrays.rig, arrays.edges, arrays.start_tick, arrays.clock_hz,
                              table=table, gaps=arrays.gaps,
                              allow_mismatch=allow_serial_mismatch)
