@@ -23,7 +23,17 @@ compared with ``/truth/signature`` after removing the mean and the once-per-revo
   Timoshenko shaft on Hertz bearings) at 300 rpm, healthy and with the 2.8 mm × 20 µm
   inner-ring defect whose orbit is as large as the signature (``--no-physics`` skips it).
 
+``--sweep`` instead measures the estimate against its Cramér–Rao bound
+(:mod:`orbitrig.calibration.bound`) over rings, speeds, speed fluctuations, durations, sensor
+layouts and motions, one parameter at a time around the 44-pole-pair ring of
+examples/ring44.toml (``--quick``: a subset for development). Per point: ``error_rms_rad`` (the
+joint error, RMS over the sensors and over ``--seeds`` emulated runs), ``crlb_rms_rad`` (the
+bound, likewise), ``uncertainty_rms_rad``, their ratio ``efficiency_ratio`` (error / bound) and
+``runtime_s`` (emulation and estimate); over the sweep ``worst_efficiency_ratio`` and
+``sweep_runtime_s``.
+
     python bench/calibrate.py [--duration S] [--repeat K] [--no-physics] [--json]
+    python bench/calibrate.py --sweep [--quick] [--seeds K] [--json]
 """
 
 from __future__ import annotations
@@ -62,13 +72,15 @@ def scenario(name: str, duration: float) -> Scenario:
     return Scenario.from_text(text, str(EXAMPLES / name))
 
 
-def beam_scenario(rpm: float, defect: tuple[float, float] | None, duration: float) -> Scenario:
+def beam_scenario(rpm: float, defect: tuple[float, float] | None, duration: float,
+                  seed: int = 1) -> Scenario:
     """The paper study's physics-model bench at ``rpm``, healthy or with a (width, depth)
     defect on the stationary inner ring."""
     path = EXAMPLES / "paper-study" / "bench.toml"
     text = path.read_text()
     text = text.replace("speed_rpm = 500.0", f"speed_rpm = {rpm:.1f}")
     text = re.sub(r"duration_s = [0-9.e-]+", f"duration_s = {duration}", text)
+    text = text.replace("\nseed = 1 ", f"\nseed = {seed} ")
     if defect is None:
         text = text[:text.index("\n[defect]")]
     else:
@@ -121,12 +133,118 @@ def calibrate(rec: dict, method: str, t_max: float | None = None) -> tuple[objec
     return est, compare_with_truth(est, rec["truth"]), dt
 
 
+def sweep_text(pole_pairs: int = 44, interpolation: int = 8, rpm: float = 500.0,
+               fluctuation: float = 0.01, band_hz: tuple[float, float] = (0.2, 3.0),
+               duration: float = 10.0, angles: tuple[float, ...] = (0.0, 120.0, 240.0),
+               seed: int = 0) -> str:
+    """The scenario of one sweep point (the keys of examples/ring44.toml, varied)."""
+    sensors = "".join(f"[[sensor]]\nname = \"s{i}\"\nangle_deg = {a}\nchannel = {i}\n"
+                      f"interpolation = {interpolation}\n"
+                      + ("sensing_periods = 1\n" if interpolation % 2 else "") + "\n"
+                      for i, a in enumerate(angles))
+    motion = "[motion]\nmodel = \"kinematic\"\n"
+    return (f"[encoder]\npole_pairs = {pole_pairs}\nradius_m = 0.040\nserial = \"SWEEP\"\n\n"
+            f"{sensors}[capture]\nclock_hz = 80e6\nedge_mode = \"both\"\n\n"
+            f"[run]\nduration_s = {duration}\nspeed_rpm = {rpm}\n"
+            f"speed_fluctuation = {fluctuation}\nfluctuation_band_hz = [{band_hz[0]}, "
+            f"{band_hz[1]}]\nseed = {seed}\n\n{motion}")
+
+
+#: the sweep: (name, keywords of sweep_text or "beam" with (rpm, defect)), one parameter at a
+#: time around the 44-pole-pair ring
+SWEEP: list[tuple[str, dict]] = [
+    ("ring44", {}),
+    ("pole_pairs=24", {"pole_pairs": 24}),
+    ("pole_pairs=64", {"pole_pairs": 64}),
+    ("interpolation=1", {"interpolation": 1}),
+    ("interpolation=16", {"interpolation": 16}),
+    ("rpm=100", {"rpm": 100.0, "duration": 30.0}),
+    ("rpm=1500", {"rpm": 1500.0}),
+    ("fluctuation=0", {"fluctuation": 0.0}),
+    ("fluctuation=5%", {"fluctuation": 0.05}),
+    ("fluctuation=1% at 2-12 Hz (orders 0.24-1.4)", {"band_hz": (2.0, 12.0)}),
+    ("fluctuation=1% at 14-20 Hz (orders 1.7-2.4)", {"band_hz": (14.0, 20.0)}),
+    ("duration=2s", {"duration": 2.0}),
+    ("duration=60s", {"duration": 60.0}),
+    ("3 sensors 0/100/215", {"angles": (0.0, 100.0, 215.0)}),
+    ("4 sensors 0/80/190/275", {"angles": (0.0, 80.0, 190.0, 275.0)}),
+    ("5 sensors 0/60/150/200/290", {"angles": (0.0, 60.0, 150.0, 200.0, 290.0)}),
+    ("paper bench, 48 pole pairs, 2.8 mm x 50 um defect", {"paper_defect": True}),
+    ("beam, healthy, 300 rpm", {"beam": (300.0, None)}),
+    ("beam, 2.8 mm x 20 um defect, 300 rpm", {"beam": (300.0, (2.8e-3, 20e-6))}),
+]
+QUICK = ("ring44", "interpolation=1", "fluctuation=5%", "3 sensors 0/100/215",
+         "4 sensors 0/80/190/275", "paper bench, 48 pole pairs, 2.8 mm x 50 um defect")
+
+
+def sweep_point(kw: dict, seeds: int) -> dict:
+    """Error, bound and uncertainty of the joint estimate at one sweep point (RMS over the
+    sensors and ``seeds`` runs)."""
+    err2, crlb2, unc2 = [], [], []
+    t0 = time.perf_counter()
+    for seed in range(seeds):
+        if "beam" in kw:
+            sc = beam_scenario(kw["beam"][0], kw["beam"][1], 10.0, seed + 1)
+        elif "paper_defect" in kw:
+            sc = Scenario.from_text((EXAMPLES / "paper-bench.toml").read_text().replace(
+                "speed_fluctuation = 0.002", f"speed_fluctuation = {FLUCTUATION}").replace(
+                "\nseed = 1\n", f"\nseed = {seed + 1}\n"), str(EXAMPLES / "paper-bench.toml"))
+        else:
+            sc = Scenario.from_text(sweep_text(**kw, seed=seed), "sweep.toml")
+        rec = record(sc)
+        est, err, _ = calibrate(rec, "joint")
+        err2 += [e["rms_rad"] ** 2 for e in err.values()]
+        crlb2 += [float(s.crlb_rms_rad or 0.0) ** 2 for s in est.sensors.values()]
+        unc2 += [float(np.mean(s.uncertainty ** 2)) for s in est.sensors.values()]
+    e, b, u = (float(math.sqrt(np.mean(x))) for x in (err2, crlb2, unc2))
+    return {"error_rms_rad": e, "crlb_rms_rad": b, "uncertainty_rms_rad": u,
+            "efficiency_ratio": e / b if b > 0 else math.inf,
+            "revolutions": est.revolutions, "runtime_s": time.perf_counter() - t0}
+
+
+def run_sweep(quick: bool, seeds: int, as_json: bool) -> None:
+    t0 = time.perf_counter()
+    points = {}
+    for name, kw in SWEEP:
+        if quick and name not in QUICK:
+            continue
+        try:
+            points[name] = sweep_point(kw, seeds)
+        except Exception as exc:  # noqa: BLE001 - a point that fails is reported, not hidden
+            points[name] = {"failed": f"{type(exc).__name__}: {exc}",
+                            "efficiency_ratio": math.inf, "error_rms_rad": math.nan,
+                            "crlb_rms_rad": math.nan, "uncertainty_rms_rad": math.nan,
+                            "revolutions": 0}
+    worst = max(points, key=lambda k: points[k]["efficiency_ratio"])
+    results = {"points": points, "worst_efficiency_ratio": points[worst]["efficiency_ratio"],
+               "worst_point": worst, "seeds": seeds, "quick": quick,
+               "sweep_runtime_s": time.perf_counter() - t0}
+    u = 1e6
+    lines = [f"joint estimate against its Cramér–Rao bound ({seeds} run(s) per point; µrad RMS "
+             "per edge, mean and order 1 removed)",
+             f"  {'point':46s} {'error':>7s} {'bound':>7s} {'unc.':>7s} {'ratio':>6s} {'revs':>5s}"]
+    for name, pt in points.items():
+        lines.append(f"  {name:46s} {pt['error_rms_rad'] * u:7.3f} {pt['crlb_rms_rad'] * u:7.3f} "
+                     f"{pt['uncertainty_rms_rad'] * u:7.3f} {pt['efficiency_ratio']:6.2f} "
+                     f"{pt['revolutions']:5d}")
+    lines.append(f"  worst efficiency ratio {results['worst_efficiency_ratio']:.2f} ({worst}); "
+                 f"sweep {results['sweep_runtime_s']:.0f} s")
+    report(results, as_json, lines)
+
+
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
+    p.add_argument("--sweep", action="store_true",
+                   help="the estimate against its bound over the sweep (see the docstring)")
+    p.add_argument("--quick", action="store_true", help="with --sweep: a subset of the points")
+    p.add_argument("--seeds", type=int, default=1, help="with --sweep: runs per point (1)")
     p.add_argument("--duration", type=float, default=10.0, help="emulated seconds (default 10)")
     p.add_argument("--no-physics", action="store_true", help="skip the physics-model recordings")
     p.add_argument("--repeat", type=int, default=3, help="runs per timing, best kept (3)")
     args = p.parse_args()
+    if args.sweep:
+        run_sweep(args.quick, max(1, args.seeds), args.json)
+        return
     healthy = record(scenario("paper-bench-healthy.toml", args.duration))
     defect = record(scenario("paper-bench.toml", args.duration))
     rpm = 500.0

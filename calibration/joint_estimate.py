@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from orbitrig.calibration.bound import band_pool_same, integer_order_density
 from orbitrig.calibration.errors import EstimationError
 from orbitrig.calibration.joint_kernels import golden_peak, revolution_scatter, ring_estimators
 from orbitrig.calibration.revolution_average import (
@@ -38,16 +39,26 @@ from orbitrig.calibration.revolution_average import (
     common_revolutions,
     per_revolution,
     weighted_mean,
-    weighted_se,
 )
 from orbitrig.calibration.sensor_track import Track
 from orbitrig.calibration.spectral import irfft_rows, pole_orders, remove_low_orders, rfft_rows
-from orbitrig.calibration.uniform_angle import eval_near_grid, from_uniform_rows, to_uniform_rows
+from orbitrig.calibration.uniform_angle import (eval_near_grid, from_uniform_rows, to_uniform_at,
+                                                to_uniform_rows)
 
 TWO_PI = 2.0 * math.pi
 
 #: orders pooled on each side when estimating the cross-sensor covariance of the joint method
 COV_BAND = 12
+#: Newton steps of the ring shifts' maximum-likelihood refinement in each refining pass
+SHIFT_NEWTON_STEPS = 3
+#: an order whose non-synchronous variance exceeds this many times the median weighs less in
+#: the ring-shift correlation (inversely to its variance)
+SHIFT_OUTLIER = 1000.0
+#: orders pooled on each side for the covariance of the averages at an integer order (from the
+#: record's spectrum beside that order, :func:`orbitrig.calibration.bound.integer_order_density`)
+DENSITY_BAND = 2
+#: backfit passes that measure that covariance afresh (later ones keep the last)
+DENSITY_PASSES = 1
 #: ridge added to that covariance (fraction of its mean diagonal)
 COV_RIDGE = 1e-3
 #: a direction across sensors whose share of the scatter exceeds the weakest by this factor is
@@ -71,15 +82,80 @@ def band_pool(x: np.ndarray, use: np.ndarray, band: int) -> np.ndarray:
     return pooled
 
 
-def ring_shift(za: np.ndarray, zb: np.ndarray, use: np.ndarray, N: int) -> float:
+def ring_shift(za: np.ndarray, zb: np.ndarray, use: np.ndarray, N: int,
+               weight: np.ndarray | None = None) -> float:
     """Shift δ (edges, real, 0 ≤ δ < N) with zb(n) ≈ za(n)·exp(2πi n δ/N) on the orders
-    ``use``: the peak of the band-limited cross-correlation, refined to a fraction of an edge."""
-    x = np.where(use, zb * np.conj(za), 0.0)
+    ``use``: the peak of the band-limited cross-correlation, refined to a fraction of an edge.
+    ``weight`` (per order): the orders' weights, the inverse of their non-synchronous variance
+    (a speed fluctuation near an order then cannot pull the shift)."""
+    x = np.where(use, zb * np.conj(za) * (1.0 if weight is None else weight), 0.0)
     xc = irfft_rows(np.conj(x), N)             # xc[d] = Re Σ x(n) e^{-2πi n d/N} (up to scale)
     k0 = int(np.argmax(xc))
     # golden-section refinement within ±1 edge of the best lag (48 steps: 2e-10 edges)
     peak = golden_peak(np.ascontiguousarray(x, dtype=np.complex128), N, k0 - 1.0, k0 + 1.0, 48)
     return float(np.mod(peak, N))
+
+
+def shift_objective(delta: np.ndarray, z: np.ndarray, n: np.ndarray, Vi: np.ndarray,
+                    N: int) -> np.ndarray:
+    """The generalised least-squares fit of a common ring to the averages ``z`` (n, K) at the
+    orders ``n`` with the ring shifts ``delta`` (edges; (P, K): P sets at once):
+    Σ_n |φᴴV⁻¹z|² / φᴴV⁻¹φ (the ring profiled out; its maximum is the shifts'
+    maximum-likelihood estimate). Returns (P,)."""
+    phi = np.exp(2j * np.pi * n[None, :, None] * delta[:, None, :] / N)     # (P, n, K)
+    Viphi = np.einsum("nkl,pnl->pnk", Vi, phi)
+    num = np.abs(np.einsum("pnk,nk->pn", np.conj(Viphi), z)) ** 2
+    den = np.real(np.einsum("pnk,pnk->pn", np.conj(phi), Viphi))
+    out: np.ndarray = np.sum(num / np.maximum(den, 1e-300), axis=1)
+    return out
+
+
+def refine_shifts(delta: np.ndarray, z: np.ndarray, n: np.ndarray, Vi: np.ndarray, N: int,
+                  steps: int = SHIFT_NEWTON_STEPS, h: float = 1e-3) -> np.ndarray:
+    """The ring shifts (the first sensor's fixed at 0) moved to the maximum of
+    :func:`shift_objective`, by Newton steps on central differences (``h`` edges, all the
+    points of a step in one evaluation); a step that does not improve the fit is not taken."""
+    d = np.asarray(delta, dtype=np.float64).copy()
+    K = d.size
+    if K < 2:
+        return d
+    m = K - 1
+    e = np.eye(K)[1:] * h
+    pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
+    for _ in range(steps):
+        pts = np.concatenate([d[None], d + e, d - e]
+                             + ([np.stack([d + e[i] + e[j] for i, j in pairs])] if pairs
+                                else []))
+        f = shift_objective(pts, z, n, Vi, N)
+        f0, fp, fm = f[0], f[1:1 + m], f[1 + m:1 + 2 * m]
+        g = (fp - fm) / (2 * h)
+        H = np.diag((fp - 2 * f0 + fm) / h ** 2)
+        for q, (i, j) in enumerate(pairs):
+            H[i, j] = H[j, i] = (f[1 + 2 * m + q] - fp[i] - fp[j] + f0) / h ** 2
+        try:
+            step = -np.linalg.solve(H, g)
+        except np.linalg.LinAlgError:
+            break
+        if not np.all(np.isfinite(step)) or np.max(np.abs(step)) > 0.5:
+            break
+        trial = d.copy()
+        trial[1:] += step
+        if shift_objective(trial[None], z, n, Vi, N)[0] < f0:
+            break
+        d = trial
+        if np.max(np.abs(step)) < 1e-7:
+            break
+    return d
+
+
+def shift_weights(var: np.ndarray, use: np.ndarray) -> np.ndarray:
+    """Weights of the orders in the ring-shift correlation: the inverse of their
+    non-synchronous variance ``var`` relative to ``SHIFT_OUTLIER`` times its median over the
+    orders ``use``, capped at 1: only orders far noisier than the rest (a speed fluctuation at
+    that order) weigh less."""
+    med = float(np.median(var[use])) if use.any() else 1.0
+    w: np.ndarray = np.minimum(1.0, SHIFT_OUTLIER * med / np.maximum(var, 1e-300))
+    return w
 
 
 def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
@@ -108,14 +184,20 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
     rows_k = np.arange(K)[:, None]
     # per-revolution spectra of the residuals in the common (shaft-angle) frame: (K, M, n_ord)
     R = np.stack([per_revolution(tr.resid, rows, N) for tr, rows in zip(tracks, revs.rows)])
-    raw = rfft_rows(R)
-    means = np.einsum("m,kmn->kn", w, R) / wsum
-    means = remove_low_orders(means[rows_k, to_own])
+    mean_rows = np.einsum("m,kmn->kn", w, R) / wsum
+    means = remove_low_orders(mean_rows[rows_k, to_own])
     ramp = np.exp(-2j * np.pi * np.outer(revs.frac, orders) / N)      # (K, n_ord)
     undo = np.conj(ramp)
-    # mean and covariance of the per-revolution scatter (noise and non-synchronous motion);
-    # the grid offsets below are the same for every revolution, so they do not change it
-    zbar0, C = revolution_scatter(raw, ramp, w)
+    if "scatter_shape" not in state:
+        # mean and covariance of the per-revolution scatter (noise and non-synchronous motion):
+        # its shape across the sensors tells a dominant direction (first pass; later passes
+        # move the residuals' non-synchronous part too little to change it)
+        zbar0, C = revolution_scatter(rfft_rows(R), ramp, w)
+        cidx = np.flatnonzero(ring)
+        state["scatter_shape"] = np.sum(C[cidx] / np.maximum(np.real(np.einsum(
+            "nkk->n", C[cidx])), 1e-300)[:, None, None], axis=0)
+    else:
+        zbar0 = rfft_rows(mean_rows) * ramp
 
     def grid_offsets(amp: np.ndarray) -> np.ndarray:
         """Per sensor, rfft of (uniform-grid samples − edge values) in the common frame, for the
@@ -124,31 +206,59 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
         once = np.real(amp[..., None] * np.exp(1j * grid))
         target = means + once
         flat = target.reshape(-1, N)
-        # the last pass resampled nearly the same targets (the backfitting moves them less
-        # each pass): its solution, moved by the change of target, starts the iteration
-        prev = state.get("uniform")
-        start = None
-        if prev is not None and prev[0].shape == flat.shape:
-            start = prev[1] + (flat - prev[0])
-        h = to_uniform_rows(flat, 12, start)
-        if flat.shape[0] == K:
-            state["uniform"] = (flat, h)
+        if "c_own" in state:
+            # the edges sit where the signature puts them, not where the averages' whole
+            # content would: with the last pass's estimate as their displacement, a
+            # non-synchronous line in the averages is resampled, not taken for a position
+            # (its order-2 part would put sidebands on the pole-pair orders)
+            diff = (means - state["c_own"])[rows_k, to_common]
+            common = np.mean(diff, axis=0)[None, :]
+            disp = np.broadcast_to(means - common[:, to_own][0] + once,
+                                   target.shape).reshape(-1, N)
+            prev = state.get("uniform_at")
+            start = None
+            if prev is not None and prev[0].shape == flat.shape:
+                start = prev[1] + (flat - prev[0])
+            h = to_uniform_at(flat, disp, 12, start)
+            if flat.shape[0] == K:
+                state["uniform_at"] = (flat, h)
+        else:
+            # the last pass resampled nearly the same targets (the backfitting moves them less
+            # each pass): its solution, moved by the change of target, starts the iteration
+            prev = state.get("uniform")
+            start = None
+            if prev is not None and prev[0].shape == flat.shape:
+                start = prev[1] + (flat - prev[0])
+            h = to_uniform_rows(flat, 12, start)
+            if flat.shape[0] == K:
+                state["uniform"] = (flat, h)
         d = (h - flat).reshape(target.shape)
         offsets: np.ndarray = rfft_rows(d[..., rows_k, to_common]) * ramp
         return offsets
 
-    m_eff = wsum ** 2 / np.sum(w ** 2)
-    cov = band_pool(C, ring, COV_BAND) / m_eff
+    # covariance of the averages at each integer order, from the record's spectrum beside it
+    # (measured on the first pass's residuals, those of the ring shifts, then kept: the bins
+    # beside the orders hardly change when the signature is removed)
+    if state.get("passes", 0) < DENSITY_PASSES or "density" not in state:
+        # the first pass's residuals are those the ring shifts were measured on
+        dens = state.pop("density_raw", None) if state.get("passes", 0) == 0 else None
+        if dens is None:
+            dens = integer_order_density(tracks, revs)
+        state.pop("density_raw", None)
+        state["density"] = (band_pool_same(dens, ring, DENSITY_BAND),
+                            band_pool_same(dens, pole, DENSITY_BAND))
+    cov, cov_pole = state["density"]
     scale = np.real(np.trace(cov, axis1=1, axis2=2)) / K
-    cov = cov + (COV_RIDGE * np.maximum(scale, 1e-300))[:, None, None] * np.eye(K)
+    # an order with (nearly) nothing beside it gets the ridge of the typical order
+    floor = COV_RIDGE * float(np.median(scale[ring])) + 1e-300
+    cov = cov + np.maximum(COV_RIDGE * scale, floor)[:, None, None] * np.eye(K)
     idx = np.flatnonzero(ring)
     cov_r = cov[idx]
     # The non-synchronous motion of a defect pushes the shaft along one direction: its share of
     # every order's scatter is one fixed vector across the sensors. The scatter understates how
     # much of it leaks into the averages near integer orders, so when one direction clearly
     # dominates (over all ring orders, each normalised) it is projected out altogether.
-    shape = np.sum(C[idx] / np.maximum(np.real(np.einsum("nkk->n", C[idx])), 1e-300)[:, None, None],
-                   axis=0)
+    shape = state["scatter_shape"]
     lam, vec = np.linalg.eigh(shape)
     stats["scatter_eigen_ratio"] = float(lam[-1] / max(lam[0], 1e-300))
     cov_scatter = cov_r
@@ -183,10 +293,12 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
     # two or three steps in the first pass change the corrections by < 1e-10 rad)
     refine = 1 if state.get("passes", 0) < 2 else 0
     state["passes"] = state.get("passes", 0) + 1
+    dvar = np.real(np.einsum("nkk->nk", cov))
     for _ in range(refine):
         zbar = zbar0 + offsets
         for k in range(1, K):
-            delta[k] = ring_shift(zbar[0], zbar[k], ring, N)
+            delta[k] = ring_shift(zbar[0], zbar[k], ring, N,
+                                  shift_weights(dvar[:, 0] + dvar[:, k], ring))
         phi = np.exp(2j * np.pi * np.outer(delta, orders) / N)      # (K, n_ord)
         own1 = np.exp(2j * np.pi * (delta + shifts + revs.frac) / N)
         _, Mproj = metric(phi[:, idx].T)
@@ -203,6 +315,12 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
             break
         a1 = a1 + step[0] + 1j * step[1]
         offsets = grid_offsets(a1 * own1)
+    if refine and state["passes"] == 2:
+        # (on the second pass's residuals: the first pass's speed fits still hold the signature)
+        zr_now = (zbar0 + offsets)[:, idx].T
+        if "cross" in state:
+            zr_now = zr_now - state["cross"].T
+        delta = refine_shifts(delta, zr_now, orders[idx], Vi0, N)
     state["a1"], state["delta"] = a1, delta.copy()
     phi = np.exp(2j * np.pi * np.outer(delta, orders) / N)
     own1 = np.exp(2j * np.pi * (delta + shifts + revs.frac) / N)
@@ -294,29 +412,38 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
     c_raw = from_uniform_rows(h_own, 8, start)
     state["edges"] = (h_own, c_raw)
     c_own = remove_low_orders(c_raw)
+    state["c_own"] = c_own
 
     def uncertainties() -> list[np.ndarray]:
-        """Per sensor, the standard error of each edge's estimate from the per-revolution
-        scatter (the same linear estimator applied to each revolution; the grid offsets and
-        the fixed cross term are common to all revolutions and drop out)."""
-        dev = raw * ramp[:, None, :] - zbar0[:, None, :]
-        dev[:, :, :2] = 0.0
-        Dr = np.ascontiguousarray(dev[:, :, idx].transpose(2, 0, 1))     # (n, K, M)
-        dev[:, :, idx] = (L @ Dr).transpose(1, 2, 0)
-        per_rev_dev = irfft_rows(dev * undo[:, None, :], N)                   # (K, M, N)
-        out = []
-        for k in range(K):
-            se = weighted_se(per_rev_dev[k], np.zeros(N), w)
-            out.append(se[to_own[k]])
-        return out
+        """Per sensor, the standard error of each edge's estimate: the same linear estimator
+        applied to the covariance of the averages at each integer order (ring orders: L V Lᴴ;
+        the pole-pair multiples: each sensor's own), summed over the orders (Parseval; the
+        noise is stationary, so every edge has the same)."""
+        # the covariance measured afresh on the final residuals (the bound uses it too)
+        dens = integer_order_density(tracks, revs)
+        fin_ring = band_pool_same(dens, ring, DENSITY_BAND)
+        fin_pole = band_pool_same(dens, pole, DENSITY_BAND)
+        state["density"] = (fin_ring, fin_pole)
+        var = np.zeros((K, n_ord))
+        var[:, idx] = np.real(np.einsum("nkl,nlm,nkm->kn", L, fin_ring[idx], np.conj(L)))
+        own = pole.copy()
+        own[:2] = False
+        var[:, own] = np.real(np.einsum("nkk->kn", fin_pole[own]))
+        weight = np.full(n_ord, 2.0)
+        weight[:2] = 0.0
+        if N % 2 == 0:
+            weight[-1] = 1.0
+        per_edge = np.sqrt(var @ weight) / N
+        return [np.full(N, per_edge[k]) for k in range(K)]
 
     return [c_own[k] for k in range(K)], uncertainties
 
 
 def ring_shifts(tracks: Sequence[Track], window: str, pole_pairs: int
-                ) -> tuple[np.ndarray, Revolutions]:
+                ) -> tuple[np.ndarray, Revolutions, np.ndarray]:
     """Ring shift δ_k (edges, common frame) of every sensor against the first, from the
-    synchronous averages of the current residuals."""
+    synchronous averages of the current residuals; the revolutions and the covariance of the
+    averages per order (:func:`orbitrig.calibration.bound.integer_order_density`) it used."""
     revs = common_revolutions(tracks, window, joint=True)
     N = tracks[0].src.edges_per_rev
     n_ord = N // 2 + 1
@@ -328,8 +455,12 @@ def ring_shifts(tracks: Sequence[Track], window: str, pole_pairs: int
     for k, (tr, rows) in enumerate(zip(tracks, revs.rows)):
         m = weighted_mean(per_revolution(tr.resid, rows, N), w)
         z.append(np.fft.rfft(m) * np.exp(-2j * np.pi * orders * revs.frac[k] / N))
-    delta = np.array([0.0] + [ring_shift(z[0], zk, ring, N) for zk in z[1:]])
-    return delta, revs
+    dens = integer_order_density(tracks, revs)
+    dvar = np.real(np.einsum("nkk->nk", dens))
+    delta = np.array([0.0] + [ring_shift(z[0], zk, ring, N,
+                                         shift_weights(dvar[:, 0] + dvar[:, k], ring))
+                              for k, zk in enumerate(z[1:], start=1)])
+    return delta, revs, dens
 
 
 def layout_direction(delta: np.ndarray, angles_rad: Sequence[float],

@@ -78,7 +78,8 @@ def ring_estimators(cov: np.ndarray, phi: np.ndarray, z: np.ndarray, idx: np.nda
     variance τ² each and the averages' noise ℓ of covariance ``cov`` (n, K, K). τ² starts at 0
     and is refined :data:`TAU_STEPS` times from what the common-ring fit leaves beyond noise,
     r = A z with A = I − φgᴴ: (|r|² − Re tr(A cov Aᴴ)) / Σ|A|², pooled over the ring orders
-    (``ring``: mask over all orders) within ±``band``. Then, with V = cov + τ²I,
+    (``ring``: mask over all orders) within ±``band`` and only then kept ≥ 0 (clipping each
+    order first would leave a positive τ² where there is none). Then, with V = cov + τ²I,
     Ĝ = φᴴV⁻¹z / φᴴV⁻¹φ, ŝ = τ²V⁻¹(z − φĜ) and φĜ + ŝ = L z, L = P + τ²V⁻¹(I − P), P = φgᴴ."""
     n, K = phi.shape
     n_ord = ring.size
@@ -89,9 +90,8 @@ def ring_estimators(cov: np.ndarray, phi: np.ndarray, z: np.ndarray, idx: np.nda
     tau2 = np.zeros(n)
     full = np.zeros(n_ord)
     cs = np.zeros(n_ord + 1)
-    cnt = np.zeros(n_ord + 1, np.int64)
-    for i in range(n_ord):
-        cnt[i + 1] = cnt[i] + (1 if ring[i] else 0)
+    wfull = np.zeros(n_ord)
+    cw = np.zeros(n_ord + 1)
     for _ in range(TAU_STEPS):
         for i in range(n):
             _solve_weights(cov[i], tau2[i], phi[i], A, Vi, g)
@@ -112,14 +112,21 @@ def ring_estimators(cov: np.ndarray, phi: np.ndarray, z: np.ndarray, idx: np.nda
                     for m in range(K):
                         s += cov[i, l, m] * np.conj(P[k, m])
                     noise += (P[k, l] * s).real
-            full[idx[i]] = max(got - noise, 0.0) / max(shp, 1e-12)
-        # mean over the ring orders within ±band (running sums, as numpy's cumsum)
+            # the order's estimate (got − noise)/shp has a standard deviation ∝ its noise per
+            # element plus τ²: weighted by the inverse of its square, an order whose averages
+            # hold a strong non-synchronous line cannot lend its scatter to τ²
+            sd = noise / max(shp, 1e-12) + tau2[i]
+            wgt = 1.0 / max(sd * sd, 1e-300)
+            full[idx[i]] = wgt * (got - noise)
+            wfull[idx[i]] = wgt * shp
+        # weighted mean over the ring orders within ±band (running sums, as numpy's cumsum)
         for j in range(n_ord):
             cs[j + 1] = cs[j] + (full[j] if ring[j] else 0.0)
+            cw[j + 1] = cw[j] + (wfull[j] if ring[j] else 0.0)
         for i in range(n):
             lo = max(idx[i] - band, 0)
             hi = min(idx[i] + band + 1, n_ord)
-            tau2[i] = (cs[hi] - cs[lo]) / max(cnt[hi] - cnt[lo], 1)
+            tau2[i] = max((cs[hi] - cs[lo]) / max(cw[hi] - cw[lo], 1e-300), 0.0)
     L = np.empty((n, K, K), np.complex128)
     for i in range(n):
         _solve_weights(cov[i], tau2[i], phi[i], A, Vi, g)

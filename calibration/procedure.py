@@ -162,7 +162,7 @@ def make_table(est: SignatureEstimate, rig: Rig, source_file: str = "",
             name=name, channel=rs.channel, angle_deg=rs.angle_deg, edges_per_rev=s.edges_per_rev,
             corrections=s.corrections - float(np.mean(s.corrections)),
             uncertainty=s.uncertainty, level0=s.level0, measured_angle_deg=s.measured_angle_deg,
-            residual_rms_rad=s.residual_rms_rad)
+            residual_rms_rad=s.residual_rms_rad, crlb_rms_rad=s.crlb_rms_rad)
     stats = {k: v for k, v in est.stats.items() if k != "edges"}
     return CalibrationTable(
         encoder_serial=rig.encoder.serial, pole_pairs=rig.encoder.pole_pairs, method=est.method,
@@ -223,6 +223,7 @@ def estimate_summary(est: SignatureEstimate) -> dict[str, Any]:
             "signature_rms_rad": float(np.sqrt(np.mean(s.corrections ** 2))),
             "signature_pp_rad": float(np.ptp(s.corrections)),
             "uncertainty_rms_rad": float(np.sqrt(np.mean(s.uncertainty ** 2))),
+            "crlb_rms_rad": s.crlb_rms_rad,
             "raw_residual_rms_rad": s.raw_rms_rad,
             "residual_rms_rad": s.residual_rms_rad,
             "revolutions": s.revolutions,

@@ -18,11 +18,12 @@ error here can never shift every later edge silently.
 
 from __future__ import annotations
 
+import importlib
+from bisect import bisect_left
 from dataclasses import dataclass
+from typing import Any
 
-import numba
 import numpy as np
-from scipy.ndimage import median_filter
 
 from orbitrig.calibration.errors import EdgeDataError
 
@@ -118,8 +119,13 @@ def time_order(tick: np.ndarray) -> np.ndarray:
     return mask
 
 
-@numba.njit(cache=True, nogil=True)
-def _longest_increasing(t: np.ndarray) -> np.ndarray:
+try:
+    numba: Any = importlib.import_module("numba")
+except ImportError:             # no numba here (e.g. the sbRIO): the search runs as Python
+    numba = None
+
+
+def _longest_increasing_py(t: np.ndarray) -> np.ndarray:
     """Mask of one longest strictly increasing subsequence of t (patience sorting, n log n)."""
     n = t.size
     tail_val = np.empty(n, np.int64)
@@ -146,6 +152,35 @@ def _longest_increasing(t: np.ndarray) -> np.ndarray:
         keep[k] = True
         k = parent[k]
     return keep
+
+
+def _longest_increasing_bisect(t: np.ndarray) -> np.ndarray:
+    """:func:`_longest_increasing_py` over Python ints with :func:`bisect.bisect_left` (the
+    same mask), where numba is missing; only out-of-order chunks (damaged words) need it."""
+    vals = t.tolist()
+    tail_val: list[int] = []
+    tail_idx: list[int] = []
+    parent = [-1] * len(vals)
+    for i, v in enumerate(vals):
+        lo = bisect_left(tail_val, v)
+        if lo > 0:
+            parent[i] = tail_idx[lo - 1]
+        if lo == len(tail_val):
+            tail_val.append(v)
+            tail_idx.append(i)
+        else:
+            tail_val[lo] = v
+            tail_idx[lo] = i
+    keep = np.zeros(len(vals), np.bool_)
+    k = tail_idx[-1] if tail_idx else -1
+    while k >= 0:
+        keep[k] = True
+        k = parent[k]
+    return keep
+
+
+_longest_increasing = (numba.njit(cache=True, nogil=True)(_longest_increasing_py)
+                       if numba is not None else _longest_increasing_bisect)
 
 
 def clean_edges(tick: np.ndarray, level: np.ndarray | None = None,
@@ -330,6 +365,8 @@ def local_period(dt: np.ndarray, window: int = 63) -> np.ndarray:
         return dt.astype(np.float64)
     pair = 0.5 * (dt[1:] + dt[:-1]).astype(np.float64)
     pair = np.append(pair, pair[-1])
+    from scipy.ndimage import median_filter   # here: the acquisition's edge checks need no scipy
+
     med: np.ndarray = median_filter(pair, size=min(window, pair.size), mode="mirror")
     return med
 

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from orbitrig.calibration.bound import signature_bound
 from orbitrig.calibration.defaults import KNOTS_PER_REV
 from orbitrig.calibration.errors import EstimationError
 from orbitrig.calibration.joint_estimate import combine_joint, layout_direction, ring_shifts
@@ -79,6 +80,7 @@ class SensorSignature:
     residual_rms_rad: float     # per-edge residual after calibration (orbit + noise)
     ring_shift_edges: float = 0.0   # joint: ring shift δ_k against the first sensor (edges)
     measured_angle_deg: float | None = None   # sensor angle from the ring shift (≥ 2 sensors)
+    crlb_rms_rad: float | None = None   # Cramér–Rao bound of the per-edge error (RMS, rad)
 
 
 @dataclass(frozen=True)
@@ -210,9 +212,11 @@ def estimate_prefitted(sensors: Sequence[SensorEdges], prefits: Sequence[Nominal
     stats: dict[str, Any] = {}
     measured: list[float] | None = None
     revs_joint = None
+    delta = None
+    density = None
     same_n = len({s.edges_per_rev for s in sensors}) == 1
     if len(tracks) >= 2 and same_n:
-        delta, revs_joint = ring_shifts(tracks, window, pole_pairs)
+        delta, revs_joint, density = ring_shifts(tracks, window, pole_pairs)
         found, measured = layout_direction(delta, [s.angle_rad for s in sensors],
                                            sensors[0].edges_per_rev)
         stats["layout_direction"] = found
@@ -229,6 +233,8 @@ def estimate_prefitted(sensors: Sequence[SensorEdges], prefits: Sequence[Nominal
     cs: list[np.ndarray] = []
     uncertainties: Callable[[], list[np.ndarray]] = list
     joint_state: dict[str, Any] = {}
+    if method == "joint" and density is not None:
+        joint_state["density_raw"] = density
     previous = math.inf
     while it < max_iter:
         it += 1
@@ -246,8 +252,19 @@ def estimate_prefitted(sensors: Sequence[SensorEdges], prefits: Sequence[Nominal
         if _converged(change, previous, tol_rad):
             break
         previous = change
+    uncs = uncertainties()      # (the joint one measures the final covariance for the bound)
+    # the bound of the joint model (ring common to the sensors) whenever it applies
+    if revs_joint is not None and delta is not None:
+        bound = signature_bound(tracks, revs_joint, pole_pairs,
+                                np.asarray(stats.get("ring_shift_edges", delta)),
+                                density=joint_state.get("density") if method == "joint" else None)
+        crlb = [float(x) for x in bound.rms_rad]
+    else:
+        crlb = [float(signature_bound([tr], common_revolutions([tr], window, joint=False),
+                                      pole_pairs, None).rms_rad[0]) for tr in tracks]
+    stats["crlb_model"] = ("joint" if revs_joint is not None else "single")
     out = {}
-    for tr, c, u in zip(tracks, cs, uncertainties()):
+    for tr, c, u in zip(tracks, cs, uncs):
         N = tr.src.edges_per_rev
         raw = tr.resid - float(np.mean(tr.resid))
         # what the model leaves: noise, non-synchronous orbit (runout is in `once`, the fitted
@@ -267,7 +284,8 @@ def estimate_prefitted(sensors: Sequence[SensorEdges], prefits: Sequence[Nominal
             origin_count=origin, level0=level0, direction=direction,
             revolutions=int(revs.rows[k].size), raw_rms_rad=float(np.sqrt(np.mean(raw ** 2))),
             residual_rms_rad=float(np.sqrt(np.mean(after ** 2))), ring_shift_edges=float(shift),
-            measured_angle_deg=None if measured is None else measured[k])
+            measured_angle_deg=None if measured is None else measured[k],
+            crlb_rms_rad=crlb[k])
     lo, hi = speed_range(tracks)
     t_all = np.concatenate([tr.t for tr in tracks])
     stats["converged"] = bool(it < max_iter)

@@ -10,6 +10,7 @@ Format ``orbitrig-calibration``, version 1 (docs/reference/calibration-table.md)
      "source": {"file": "rec.h5", "sha256": "<64 hex>", "duration_s": 10.0, "revolutions": 81},
      "sensors": {"s0": {"channel": 0, "angle_deg": 0.0, "edges_per_rev": 768, "level0": 1,
                         "measured_angle_deg": 0.0, "residual_rms_rad": 1.2e-6,
+                        "uncertainty_rms_rad": 2.1e-7, "crlb_rms_rad": 1.9e-7,
                         "corrections_rad": [...], "uncertainty_rad": [...]}, ...},
      "figures": {...}}
 
@@ -59,6 +60,13 @@ class SensorTable:
     level0: int | None = None
     measured_angle_deg: float | None = None
     residual_rms_rad: float | None = None
+    #: Cramér–Rao bound of the per-edge error (RMS, rad; :mod:`orbitrig.calibration.bound`)
+    crlb_rms_rad: float | None = None
+
+    @property
+    def uncertainty_rms_rad(self) -> float:
+        """RMS over the edges of the corrections' standard uncertainty (rad)."""
+        return float(np.sqrt(np.mean(np.asarray(self.uncertainty) ** 2)))
 
 
 @dataclass(frozen=True)
@@ -105,6 +113,8 @@ class CalibrationTable:
                                        else float(s.measured_angle_deg)),
                 "residual_rms_rad": (None if s.residual_rms_rad is None
                                      else float(s.residual_rms_rad)),
+                "uncertainty_rms_rad": s.uncertainty_rms_rad,
+                "crlb_rms_rad": None if s.crlb_rms_rad is None else float(s.crlb_rms_rad),
                 "corrections_rad": [float(x) for x in s.corrections],
                 "uncertainty_rad": [float(x) for x in s.uncertainty],
             }
@@ -298,7 +308,8 @@ def parse(text: str, path: str = "<table>") -> CalibrationTable:
             name=name, channel=s.get("channel", (int,)), angle_deg=s.number("angle_deg"),
             edges_per_rev=n, corrections=corr, uncertainty=unc, level0=level0,
             measured_angle_deg=s.number("measured_angle_deg", required=False),
-            residual_rms_rad=s.number("residual_rms_rad", required=False))
+            residual_rms_rad=s.number("residual_rms_rad", required=False),
+            crlb_rms_rad=s.number("crlb_rms_rad", required=False, minimum=0.0))
     stats = d.get("figures", (dict,), required=False, default={}) or {}
     return CalibrationTable(
         encoder_serial=serial, pole_pairs=pole_pairs, method=method, sensors=sensors,
@@ -363,3 +374,48 @@ def check_rig(table: CalibrationTable, rig: Rig, sensors: list[str] | None = Non
                 f"{where}: sensor '{name}' has {st.edges_per_rev} edges per revolution in the "
                 f"table, {n} in the rig ({rig.source}: pole_pairs × interpolation × edges "
                 "captured per cycle); recalibrate with this configuration")
+
+
+def combine(tables: list[CalibrationTable], source_file: str = "") -> CalibrationTable:
+    """The inverse-variance mean of tables of one ring made from independent recordings: per
+    edge ĉ = Σ c/u² / Σ 1/u², u = (Σ 1/u²)^-½; the bound combines alike; durations and
+    revolutions add, the speed range spans them all."""
+    if not tables:
+        raise TableError("no tables to combine")
+    first = tables[0]
+    for t in tables[1:]:
+        if (t.encoder_serial, t.pole_pairs, set(t.sensors)) != (
+                first.encoder_serial, first.pole_pairs, set(first.sensors)):
+            raise TableMismatchError(f"{t.path or '<table>'}: another ring or other sensors than "
+                                     f"{first.path or '<table>'}; combine tables of one ring")
+    sensors = {}
+    for name, s0 in first.sensors.items():
+        parts = [t.sensors[name] for t in tables]
+        if any(p.edges_per_rev != s0.edges_per_rev for p in parts):
+            raise TableMismatchError(f"sensor '{name}': the tables have different edge counts")
+        w = [1.0 / np.maximum(np.asarray(p.uncertainty) ** 2, 1e-30) for p in parts]
+        wsum = np.sum(w, axis=0)
+        corr = np.sum([wi * np.asarray(p.corrections) for wi, p in zip(w, parts)], axis=0) / wsum
+        corr = corr - float(np.mean(corr))
+        bounds = [p.crlb_rms_rad for p in parts]
+        crlb = None if any(b is None or b <= 0 for b in bounds) else float(
+            1.0 / math.sqrt(sum(1.0 / b ** 2 for b in bounds if b)))
+        angles = [p.measured_angle_deg for p in parts]
+        angle = None if any(a is None for a in angles) else float(
+            np.mean([a for a in angles if a is not None]))
+        res = [p.residual_rms_rad for p in parts if p.residual_rms_rad is not None]
+        sensors[name] = SensorTable(
+            name=name, channel=s0.channel, angle_deg=s0.angle_deg, edges_per_rev=s0.edges_per_rev,
+            corrections=corr, uncertainty=np.sqrt(1.0 / wsum), level0=s0.level0,
+            measured_angle_deg=angle, residual_rms_rad=float(np.mean(res)) if res else None,
+            crlb_rms_rad=crlb)
+    return CalibrationTable(
+        encoder_serial=first.encoder_serial, pole_pairs=first.pole_pairs, method=first.method,
+        sensors=sensors, direction=first.direction, origin=first.origin,
+        speed_rpm=(min(t.speed_rpm[0] for t in tables), max(t.speed_rpm[1] for t in tables)),
+        source_file=source_file, source_sha256="",
+        duration_s=float(sum(t.duration_s for t in tables)),
+        revolutions=int(sum(t.revolutions for t in tables)),
+        orbitrig_version=first.orbitrig_version,
+        stats={"combined_tables": len(tables),
+               "sources": [t.source_file for t in tables]})

@@ -56,8 +56,39 @@ def to_uniform_rows(c: np.ndarray, iterations: int, start: np.ndarray | None = N
     N = c.shape[-1]
     h = c.copy() if start is None else start.copy()
     act = np.arange(c.shape[0])
+    last = np.full(c.shape[0], np.inf)
+    far = np.zeros(c.shape[0], dtype=bool)
     for _ in range(iterations):
         step = c[act] - eval_near_grid(rfft_rows(h[act]), c[act], N)
+        size = np.max(np.abs(step), axis=-1)
+        # the fixed point contracts an error at order n by |c|·n: a row whose step grows
+        # (displaced by more than ~1/n rad: a strong speed-fluctuation line in the averages)
+        # is solved in the edges' own domain instead, by Newton's method on the inverse map
+        # (x_j = y + c(y), h(x_j) = c(y)), which contracts by the signature's slope
+        grows = (size > last[act]) & (size > 1e-12)
+        far[act[grows]] = True
+        h[act] += np.where(grows[:, None], 0.0, step)
+        last[act] = size
+        act = act[(size >= 1e-14) & ~grows]
+        if not act.size:
+            break
+    if far.any():
+        h[far] = -from_uniform_rows(-c[far], iterations,
+                                    None if start is None else -start[far])
+    return h
+
+
+def to_uniform_at(v: np.ndarray, d: np.ndarray, iterations: int,
+                  start: np.ndarray | None = None) -> np.ndarray:
+    """Rows (R, N): the band-limited h on the grid 2πj/N with h(2πi/N + d[i]) = v[i], the
+    values ``v`` seen at edges displaced by ``d`` (rad; :func:`to_uniform_rows` is the case
+    v = d). Fixed point h ← h + v − h(2πi/N + d), contracting by |d|·n at order n (``d`` a
+    signature); each row until its step is below 1e-14 rad. ``start``: a first guess."""
+    N = v.shape[-1]
+    h = v.copy() if start is None else start.copy()
+    act = np.arange(v.shape[0])
+    for _ in range(iterations):
+        step = v[act] - eval_near_grid(rfft_rows(h[act]), d[act], N)
         h[act] += step
         act = act[np.max(np.abs(step), axis=-1) >= 1e-14]
         if not act.size:

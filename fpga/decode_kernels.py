@@ -1,24 +1,46 @@
 """The decoder's two compiled (numba) passes over a word stream: a histogram of the words by
 channel, then the fill of the per-channel arrays with extended timestamps, invalid words and
 anomalies. Called by :mod:`orbitrig.fpga.words`, which imports this module only when it decodes
-(so reading a recording's decoded views never loads numba)."""
+(so reading a recording's decoded views never loads numba).
+
+Where numba cannot be imported (e.g. the sbRIO's 32-bit ARM, which numba has no wheels for),
+``histogram`` and ``decode`` are the numpy passes of :mod:`orbitrig.fpga.decode_numpy`, which
+give the same results; ``COMPILED`` tells which ones this process uses."""
 
 from __future__ import annotations
 
-from typing import Any
+import importlib
+from collections.abc import Callable
+from typing import Any, TypeVar
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
 from orbitrig.fpga import decoder_state as ST
 
+try:
+    numba: Any = importlib.import_module("numba")
+except ImportError:             # no numba here: the numpy passes below
+    numba = None
+#: True when the passes are numba's compiled ones, False for the numpy fallback
+COMPILED = numba is not None
+
+
+def _njit(**options: Any) -> Callable[[F], F]:
+    """``numba.njit(**options)``, or no compilation at all without numba."""
+    if numba is None:
+        return lambda f: f
+    jit: Callable[[F], F] = numba.njit(**options)
+    return jit
+
+
 WordArray = npt.NDArray[np.uint64]
 IntArray = npt.NDArray[np.int64]
 IntLike = int | np.integer[Any]
+F = TypeVar("F", bound=Callable[..., Any])
 
 
-@numba.njit(cache=True, nogil=True)
+@_njit(cache=True, nogil=True)
 def histogram(words: WordArray, lo: int, hi: int, hist: IntArray) -> int:
     """Pass 1: histogram of the top byte (tag << 4 | channel) over words[lo:hi]; four tables
     break the store-to-load dependency of consecutive equal keys. Returns the index of the
@@ -54,7 +76,7 @@ def histogram(words: WordArray, lo: int, hi: int, hist: IntArray) -> int:
     return last
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@_njit(cache=True, nogil=True, inline="always")
 def extend(anchor: np.int64, short: np.int64, bits: int) -> np.int64:
     """Full tick nearest to `anchor` whose low `bits` bits equal `short`."""
     mod = np.int64(1) << bits
@@ -65,7 +87,7 @@ def extend(anchor: np.int64, short: np.int64, bits: int) -> np.int64:
     return anchor + d
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@_njit(cache=True, nogil=True, inline="always")
 def put(buf: IntArray, n: int, kind: int, ch: IntLike, pos: IntLike, t0: IntLike, t1: IntLike,
          count: IntLike) -> int:
     buf[n, 0] = kind
@@ -77,7 +99,7 @@ def put(buf: IntArray, n: int, kind: int, ch: IntLike, pos: IntLike, t0: IntLike
     return n + 1
 
 
-@numba.njit(cache=True, nogil=True)
+@_njit(cache=True, nogil=True)
 def decode(words: WordArray, lo: int, hi: int, state: IntArray, e_pos: IntArray,
             e_tick: IntArray, e_level: npt.NDArray[np.uint8], e_seq: npt.NDArray[np.uint16],
             a_pos: IntArray, a_tick: IntArray, a_code: npt.NDArray[np.int16],
@@ -236,3 +258,14 @@ def decode(words: WordArray, lo: int, hi: int, state: IntArray, e_pos: IntArray,
     state[ST.LAST_AN:ST.SIZE] = last_a
     cnt[0], cnt[1], cnt[2], cnt[3], cnt[4] = n_hb, n_ov, n_hd, n_inv, n_an
     return i
+
+
+if not COMPILED:
+    from functools import partial
+
+    from orbitrig.fpga import decode_numpy
+
+    #: the pass-2 source above, run as Python for the words between the numpy runs
+    decode_scalar = decode
+    histogram = decode_numpy.histogram  # noqa: F811 - the numpy pass replaces the kernel
+    decode = partial(decode_numpy.decode, scalar=decode_scalar)  # noqa: F811

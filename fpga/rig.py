@@ -4,10 +4,11 @@ It lives in ``fpga`` because every package needs it (the host configures the cor
 emulator builds the sensors from it, calibration needs the edge count, analysis the sensor
 angles and bearing geometry) and ``fpga`` is the one package all of them may import.
 
-Sections: ``[encoder]``, ``[[sensor]]``, ``[[probe]]``, ``[capture]``, ``[[bearing]]``,
-``[drive]`` (see ``docs/reference/rig-file.md``). Unknown or mistyped keys are errors that name the
-file, the section and the key. A scenario (``sim``) extends a rig with more sections and keys; it
-passes them in ``extra_keys`` so they are accepted and kept in :attr:`Rig.extra`.
+Sections: ``[encoder]``, ``[[sensor]]``, ``[[probe]]``, ``[[accelerometer]]``, ``[capture]``,
+``[[bearing]]``, ``[drive]`` (see ``docs/reference/rig-file.md``). Unknown or mistyped keys are
+errors that name the file, the section and the key. A scenario (``sim``) extends a rig with more
+sections and keys; it passes them in ``extra_keys`` so they are accepted and kept in
+:attr:`Rig.extra`.
 """
 
 from __future__ import annotations
@@ -63,11 +64,25 @@ _REQUIRED = object()
 
 @dataclass(frozen=True)
 class Encoder:
-    """Multipole magnetic ring: pole pairs, reading radius R (m), serial number."""
+    """Multipole magnetic ring (pole pairs), or a toothed wheel (``teeth`` positions, the
+    positions 0..teeth−1 in ``missing_teeth`` without a tooth); reading radius R (m), serial."""
 
     pole_pairs: int = 48
     radius_m: float = 0.040
     serial: str = ""
+    teeth: int = 0
+    missing_teeth: tuple[int, ...] = ()
+
+    @property
+    def toothed(self) -> bool:
+        """True for a toothed wheel (``teeth`` given) rather than a multipole ring."""
+        return self.teeth > 0
+
+    @property
+    def present_teeth(self) -> tuple[int, ...]:
+        """The tooth positions that carry a tooth (all but ``missing_teeth``)."""
+        gone = set(self.missing_teeth)
+        return tuple(i for i in range(self.teeth) if i not in gone)
 
 
 @dataclass(frozen=True)
@@ -106,6 +121,39 @@ class Probe:
     def metres_per_code(self) -> float:
         """Displacement per ADC code (m)."""
         return self.volts_per_code * self.metres_per_volt
+
+
+@dataclass(frozen=True)
+class Accelerometer:
+    """Accelerometer on an analog channel, its sensing axis at ``axis_deg`` in the frame of
+    the sensors and probes: code → V (``volts_per_code``, default the ±10 V input's) → g
+    (``volts_per_g``, the sensitivity; default 0.1 V/g). Sampled with the probes, at
+    ``[capture] analog_rate_hz`` (the core has one analog sample period for all channels)."""
+
+    name: str
+    channel: int
+    axis_deg: float = 0.0
+    volts_per_code: float = 10.0 / 32768
+    volts_per_g: float = 0.1
+
+    @property
+    def axis_rad(self) -> float:
+        """Sensing axis angle in radians."""
+        return math.radians(self.axis_deg)
+
+    @property
+    def g_per_code(self) -> float:
+        """Acceleration per ADC code (g)."""
+        return self.volts_per_code / self.volts_per_g
+
+    @property
+    def mps2_per_code(self) -> float:
+        """Acceleration per ADC code (m/s²; standard gravity 9.80665 m/s² per g)."""
+        return self.g_per_code * STANDARD_GRAVITY
+
+
+#: m/s² per g
+STANDARD_GRAVITY = 9.80665
 
 
 @dataclass(frozen=True)
@@ -167,20 +215,48 @@ class Bearing:
         return self.orders()["bpfi" if ring == "inner" else "bpfo"]
 
 
+#: The drive protocols of ``[drive].protocol``: a CANopen CiA 402 drive, or a custom drive
+#: whose messages the project's DBC file describes.
+DRIVE_PROTOCOLS = ("cia402", "dbc")
+
+
 @dataclass(frozen=True)
 class Drive:
-    """Rig drive on CAN (python-can interface and channel)."""
+    """Rig drive on CAN (python-can interface and channel, protocol)."""
 
     can_interface: str = "virtual"
     can_channel: str = "orbitrig-drive"
     node_id: int = 1
     bitrate: int = 500_000
+    protocol: str = "cia402"
+    velocity_unit_rpm: float = 1.0
+    watchdog_s: float = 0.5
 
 
 def _spec(cls: type) -> dict[str, tuple[type, Any]]:
     types = {"int": int, "float": float, "str": str, "bool": bool}
-    return {f.name: (types[f.type], _REQUIRED if f.default is MISSING else f.default)  # type: ignore
-            for f in fields(cls)}
+    return {f.name: (types[f.type], _REQUIRED if f.default is MISSING else f.default)
+            for f in fields(cls) if f.type in types}
+
+
+def _encoder_table(table: Any, where: str) -> tuple[dict[str, Any], tuple[int, ...]]:
+    """The ``[encoder]`` table without ``missing_teeth`` (a list, checked here) and that list;
+    ``pole_pairs`` and ``teeth`` exclude each other."""
+    if not isinstance(table, dict):
+        return table, ()
+    table = dict(table)
+    miss = table.pop("missing_teeth", None)
+    if "teeth" in table and "pole_pairs" in table:
+        raise RigFileError(f"{where}: give either pole_pairs (a multipole ring) or teeth (a "
+                           "toothed wheel), not both")
+    if miss is None:
+        return table, ()
+    if "teeth" not in table:
+        raise RigFileError(f"{where}.missing_teeth: needs teeth (the number of tooth positions)")
+    if not isinstance(miss, list) or not all(isinstance(i, int) and not isinstance(i, bool)
+                                             for i in miss):
+        raise RigFileError(f"{where}.missing_teeth: expected a list of integers, got {miss!r}")
+    return table, tuple(sorted(miss))
 
 
 def _lenient_keys(doc: dict[str, Any], extra_keys: dict[str, set[str]]) -> dict[str, set[str]]:
@@ -195,7 +271,8 @@ def _lenient_keys(doc: dict[str, Any], extra_keys: dict[str, set[str]]) -> dict[
 
 
 _SECTIONS = {"encoder": Encoder, "capture": Capture, "drive": Drive}
-_ARRAYS = {"sensor": Sensor, "probe": Probe, "bearing": Bearing}
+_ARRAYS = {"sensor": Sensor, "probe": Probe, "accelerometer": Accelerometer,
+           "bearing": Bearing}
 
 
 @dataclass(frozen=True)
@@ -208,6 +285,7 @@ class Rig:
     capture: Capture = Capture()
     bearings: tuple[Bearing, ...] = ()
     drive: Drive | None = None
+    accelerometers: tuple[Accelerometer, ...] = ()
     source: str = "<rig>"
     text: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -260,8 +338,14 @@ class Rig:
             if name == "drive" and name not in doc:
                 vals[name] = None
                 continue
-            known, rest = _take(doc.get(name, {}), _spec(klass), f"{source}: [{name}]",
+            table: Any = doc.get(name, {})
+            miss: tuple[int, ...] = ()
+            if name == "encoder":
+                table, miss = _encoder_table(table, f"{source}: [encoder]")
+            known, rest = _take(table, _spec(klass), f"{source}: [{name}]",
                                 extra_keys.get(name))
+            if miss:
+                known["missing_teeth"] = miss
             vals[name] = klass(**known)
             if rest:
                 extra[name] = rest
@@ -280,7 +364,7 @@ class Rig:
                 extra[name] = rests
         rig = cls(encoder=vals["encoder"], sensors=vals["sensor"], probes=vals["probe"],
                   capture=vals["capture"], bearings=vals["bearing"], drive=vals["drive"],
-                  source=source, text=text, extra=extra)
+                  accelerometers=vals["accelerometer"], source=source, text=text, extra=extra)
         rig.validate()
         return rig
 
@@ -291,14 +375,29 @@ class Rig:
         e = self.encoder
         if e.pole_pairs < 1:
             raise RigFileError(f"{s}: [encoder].pole_pairs must be >= 1, got {e.pole_pairs}")
+        if e.teeth < 0 or e.teeth == 1 or e.teeth > 4096:
+            raise RigFileError(f"{s}: [encoder].teeth must be 2..4096, got {e.teeth}")
+        if e.toothed:
+            bad = [i for i in e.missing_teeth if not 0 <= i < e.teeth]
+            if bad or len(set(e.missing_teeth)) != len(e.missing_teeth):
+                raise RigFileError(f"{s}: [encoder].missing_teeth must be distinct positions "
+                                   f"0..{e.teeth - 1}, got {list(e.missing_teeth)}")
+            if len(e.present_teeth) < 2:
+                raise RigFileError(f"{s}: [encoder].missing_teeth leaves fewer than 2 teeth")
+            for x in self.sensors:
+                if x.interpolation != 1:
+                    raise RigFileError(f"{s}: [[sensor]] '{x.name}'.interpolation must be 1 on "
+                                       "a toothed wheel (one pulse per tooth)")
         if not e.radius_m > 0:
             raise RigFileError(f"{s}: [encoder].radius_m must be > 0, got {e.radius_m}")
-        if not self.sensors:
-            raise RigFileError(f"{s}: at least one [[sensor]] is needed")
+        if not self.sensors and not self.accelerometers:
+            raise RigFileError(f"{s}: at least one [[sensor]] (or, for vibration data, one "
+                               "[[accelerometer]]) is needed")
         self._unique("sensor", [x.name for x in self.sensors])
         self._unique("sensor channel", [x.channel for x in self.sensors])
         self._unique("probe", [x.name for x in self.probes])
-        self._unique("probe channel", [x.channel for x in self.probes])
+        self._unique("analog channel name", [n for n, _ in self.analog_channels])
+        self._unique("analog channel", [ch for _, ch in self.analog_channels])
         for x in self.sensors:
             if not 0 <= x.channel < 16:
                 raise RigFileError(f"{s}: [[sensor]] '{x.name}'.channel must be 0..15, "
@@ -309,6 +408,13 @@ class Rig:
             if not 0 <= p.channel < 4:
                 raise RigFileError(f"{s}: [[probe]] '{p.name}'.channel must be 0..3, "
                                    f"got {p.channel}")
+        for a in self.accelerometers:
+            if not 0 <= a.channel < 4:
+                raise RigFileError(f"{s}: [[accelerometer]] '{a.name}'.channel must be 0..3, "
+                                   f"got {a.channel}")
+            if not a.volts_per_code > 0 or not a.volts_per_g > 0:
+                raise RigFileError(f"{s}: [[accelerometer]] '{a.name}': volts_per_code and "
+                                   "volts_per_g must be > 0")
         c = self.capture
         if c.edge_mode not in ("rising", "falling", "both"):
             raise RigFileError(f"{s}: [capture].edge_mode must be rising, falling or both, "
@@ -339,6 +445,19 @@ class Rig:
                 raise RigFileError(f"{where}: contact_angle_deg 0..90 and clearance_m >= 0 "
                                    "required")
         self._unique("bearing", [b.name for b in self.bearings])
+        d = self.drive
+        if d is not None:
+            if d.protocol not in DRIVE_PROTOCOLS:
+                raise RigFileError(f"{s}: [drive].protocol must be "
+                                   f"{' or '.join(DRIVE_PROTOCOLS)}, got '{d.protocol}'")
+            if not 1 <= d.node_id <= 127:
+                raise RigFileError(f"{s}: [drive].node_id must be 1..127, got {d.node_id}")
+            if not 0 < d.velocity_unit_rpm < float("inf"):
+                raise RigFileError(f"{s}: [drive].velocity_unit_rpm must be > 0, got "
+                                   f"{d.velocity_unit_rpm}")
+            if not 0 <= d.watchdog_s <= 65.535:
+                raise RigFileError(f"{s}: [drive].watchdog_s must be 0 (off) .. 65.535 s, got "
+                                   f"{d.watchdog_s}")
 
     def _unique(self, what: str, items: list[object]) -> None:
         seen = set()
@@ -349,9 +468,12 @@ class Rig:
 
     # -- derived ---------------------------------------------------------------------------
     def edges_per_rev(self, sensor: Sensor | str) -> int:
-        """Edges per revolution of one sensor's captured channel A (both edges)."""
+        """Edges per revolution of one sensor's captured channel A (both edges): on a toothed
+        wheel, those of the present teeth."""
         s = self.sensor(sensor) if isinstance(sensor, str) else sensor
         per_cycle = 2 if self.capture.edge_mode == "both" else 1
+        if self.encoder.toothed:
+            return len(self.encoder.present_teeth) * per_cycle
         return self.encoder.pole_pairs * s.interpolation * per_cycle
 
     def sensor(self, name: str) -> Sensor:
@@ -371,12 +493,26 @@ class Rig:
     @property
     def n_digital(self) -> int:
         """Digital channels the core must have (highest sensor channel + 1)."""
-        return max(s.channel for s in self.sensors) + 1
+        return max((s.channel for s in self.sensors), default=-1) + 1
+
+    @property
+    def analog_channels(self) -> tuple[tuple[str, int], ...]:
+        """(name, analog channel) of every probe and accelerometer (``/analog/<name>``)."""
+        return tuple([(p.name, p.channel) for p in self.probes]
+                     + [(a.name, a.channel) for a in self.accelerometers])
+
+    def accelerometer(self, name: str) -> Accelerometer:
+        """The accelerometer of that name."""
+        for a in self.accelerometers:
+            if a.name == name:
+                return a
+        raise RigFileError(f"{self.source}: no [[accelerometer]] named '{name}'")
 
     @property
     def n_analog(self) -> int:
-        """Analog channels the core must have (highest probe channel + 1, or 0)."""
-        return max((p.channel for p in self.probes), default=-1) + 1
+        """Analog channels the core must have (highest probe or accelerometer channel + 1,
+        or 0)."""
+        return max((ch for _, ch in self.analog_channels), default=-1) + 1
 
     def core_registers(self) -> dict[str, int]:
         """Register values that configure the capture core for this rig."""
@@ -388,8 +524,8 @@ class Rig:
             en |= 1 << s.channel
             edge_mode |= mode << (2 * s.channel)
         an = 0
-        for p in self.probes:
-            an |= 1 << p.channel
+        for _, ch in self.analog_channels:
+            an |= 1 << ch
         return {
             "ChannelEnable": en,
             "EdgeMode": edge_mode,
@@ -404,5 +540,6 @@ class Rig:
         """Plain-data form (for JSON reports)."""
         return {"encoder": asdict(self.encoder), "sensor": [asdict(x) for x in self.sensors],
                 "probe": [asdict(x) for x in self.probes], "capture": asdict(self.capture),
+                "accelerometer": [asdict(x) for x in self.accelerometers],
                 "bearing": [asdict(x) for x in self.bearings],
                 "drive": asdict(self.drive) if self.drive else None}

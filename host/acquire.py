@@ -171,6 +171,7 @@ def acquire(board: BoardSession, output: str | Path, *, rig: Rig | None = None,
     fifo.stop()
     depth = int(fifo.configure(rig.capture.host_fifo_depth) or rig.capture.host_fifo_depth)
     fifo.start()
+    board.ensure_running()          # a real board opened with no_run runs once configured
     try:
         preload = board.read("TimestampPreload")
     except KeyError:

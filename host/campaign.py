@@ -24,26 +24,22 @@ output folder at the same paths.
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import json
-import logging
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from orbitrig.host.campaign_manifest import Item, Manifest, assign_keys, load_manifest
 from orbitrig.host.campaign_task import check_diagnosis_options, one_line, run_item, warm_up
+from orbitrig.host.dask_cluster import LOOPBACK as LOOPBACK
+from orbitrig.host.dask_cluster import THREAD_ENV as THREAD_ENV
+from orbitrig.host.dask_cluster import dask_client as dask_client
 from orbitrig.common import version
 from orbitrig.host.errors import CampaignError
 
-#: environment of the local workers: one thread per worker process for every library that
-#: would otherwise start its own pool (the tasks are independent and CPU-bound)
-THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-              "NUMEXPR_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
-LOOPBACK = "127.0.0.1"
 
 
 # -- stored results ----------------------------------------------------------------------------
@@ -151,70 +147,6 @@ def _still_valid(row: dict) -> bool:
 
 
 # -- running -----------------------------------------------------------------------------------
-@contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None,
-                dashboard: int | None = None) -> Iterator[Any]:
-    """A Dask client: of the cluster at ``scheduler``, or of a local cluster of ``workers``
-    single-threaded processes on 127.0.0.1 (dashboard on 127.0.0.1:``dashboard`` if given,
-    else off)."""
-    from distributed import Client, LocalCluster
-    if scheduler:
-        if workers is not None or dashboard is not None:
-            raise CampaignError("--workers and --dashboard are for the local cluster; an "
-                                "existing cluster (--scheduler) has its own")
-        try:
-            client = Client(scheduler, timeout="15s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise CampaignError(f"--scheduler {scheduler}: cannot connect ({exc}); check the "
-                                "address, or leave --scheduler out for a local cluster") from None
-        try:
-            try:
-                client.wait_for_workers(1, timeout=60)
-            except (TimeoutError, OSError):
-                raise CampaignError(f"--scheduler {scheduler}: no worker joined within 60 s; "
-                                    "start workers with `dask worker " + scheduler + "`") from None
-            yield client
-        finally:
-            client.close()
-        return
-    n = int(workers) if workers is not None else (os.cpu_count() or 1)
-    if n < 1:
-        raise CampaignError(f"--workers {workers}: give 1 or more")
-    address = None if dashboard is None else f"{LOOPBACK}:{int(dashboard)}"
-    if address is not None and importlib.util.find_spec("bokeh") is None:
-        raise CampaignError("--dashboard: the Dask dashboard needs bokeh "
-                            "(pip install 'bokeh>=3.1')")
-    # without the dashboard the scheduler still serves /health and /metrics over HTTP: on a
-    # free loopback port, so that several clusters on one machine do not compete for 8787
-    sched = {} if address is not None else {"dashboard_address": f"{LOOPBACK}:0"}
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOOPBACK,
-                           dashboard_address=address, worker_dashboard_address=None,
-                           scheduler_kwargs=sched, silence_logs=logging.ERROR,
-                           env=dict(THREAD_ENV))
-    try:
-        client = Client(cluster)
-        try:
-            yield client
-        finally:
-            client.close()
-    finally:
-        with _quiet_shutdown():
-            cluster.close()
-
-
-@contextlib.contextmanager
-def _quiet_shutdown() -> Iterator[None]:
-    """Workers' last heartbeats race the scheduler's shutdown and log closed-stream errors that
-    mean nothing once the results are in: hold distributed's log back while the cluster stops."""
-    log = logging.getLogger("distributed")
-    level = log.level
-    log.setLevel(logging.CRITICAL)
-    try:
-        yield
-    finally:
-        log.setLevel(level)
-
-
 @dataclass
 class CampaignRun:
     """What :func:`run_campaign` did."""

@@ -172,9 +172,16 @@ def summary_table(df: Any, x: str, series: str | None) -> list[list[str]]:
     head = [x] + ([series] if series else []) + ["n"]
     for _, name in srcs:
         head += [f"L {name} (µm)", f"I {name}"]
+    env = "envelope_snr_db" in df.columns and \
+        np.isfinite(np.asarray(df["envelope_snr_db"], float)).any()
+    if env:
+        head += ["envelope fault called (share)", "envelope dB"]
     rows = [head]
     gs = {(p, w): group(df, x, series, f"{p}_L_m" if w == "L" else f"{p}_I")
           for p, _ in srcs for w in ("L", "I")}
+    if env:
+        gs.update({("envelope", "called"): group(df, x, series, "envelope_fault_called"),
+                   ("envelope", "dB"): group(df, x, series, "envelope_snr_db")})
     any_g = next(iter(gs.values()), None)
     if any_g is None:
         return rows
@@ -186,6 +193,10 @@ def summary_table(df: Any, x: str, series: str | None) -> list[list[str]]:
                     g = gs[(p, w)]
                     r.append(f"{g.mean[i, j] * scale:.3f} ± {g.std[i, j] * scale:.3f}"
                              if g.n[i, j] else "-")
+            if env:
+                gc, gd = gs[("envelope", "called")], gs[("envelope", "dB")]
+                r.append(f"{gc.mean[i, j]:.2f}" if gc.n[i, j] else "-")
+                r.append(f"{gd.mean[i, j]:.1f} ± {gd.std[i, j]:.1f}" if gd.n[i, j] else "-")
             rows.append(r)
     return rows
 

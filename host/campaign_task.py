@@ -68,6 +68,22 @@ def _source_columns(prefix: str, src: Any, f0: float) -> dict[str, Any]:
     return out
 
 
+def _envelope_columns(summary: dict[str, Any]) -> dict[str, Any]:
+    """The envelope diagnosis's columns: ``bearing_faults`` (``channel:fault`` joined by
+    commas, empty when none), ``envelope_fault_called`` (1 or 0), ``envelope_snr_db`` (the
+    strongest fault called, else the strongest evidence) and ``envelope_band_hz``."""
+    env = summary.get("envelope") or []
+    if not env:
+        return {}
+    faults = summary.get("bearing_faults") or []
+    snr = max((f["snr_db"] for f in faults), default=max(
+        (e["snr_db"] for ch in env for e in ch["evidence"]), default=float("nan")))
+    return {"bearing_faults": ",".join(f"{f['channel']}:{f['fault']}" for f in faults),
+            "envelope_fault_called": float(bool(faults)), "envelope_snr_db": snr,
+            "envelope_band_hz": ";".join(f"{c['band_hz'][0]:.0f}-{c['band_hz'][1]:.0f}"
+                                         for c in env)}
+
+
 def _emulate(spec: dict, rec: Path) -> dict:
     from orbitrig.host.acquire import acquire
     from orbitrig.host.rio import open_session
@@ -139,6 +155,7 @@ def _run(spec: dict, reference: dict | None) -> dict[str, Any]:
     run = pipeline.diagnose(arrays, calibration, d_options, o_options)
     d, summary = run.diagnosis, run.summary
     out["analyse_s"] = time.perf_counter() - t
+    out.update(_envelope_columns(summary))
     f0 = d.fault_order_used
     out.update({
         "calibration": summary["calibration"], "duration_s": summary["duration_s"],

@@ -79,10 +79,7 @@ class DmaReader(threading.Thread):
             except self.timeout_error:
                 # the driver failed a read of data it had announced: a transient DMA fault,
                 # recorded as a read timeout (the data stays in the buffer for the next read)
-                if not self._put(("timeout", time.time())):
-                    return
-                if time.monotonic() - last_data > t.stall_timeout_s:
-                    self._put(("error", *self._stalled()))
+                if not self._timed_out(last_data):
                     return
                 time.sleep(t.poll_interval_s)
                 continue
@@ -115,16 +112,23 @@ class DmaReader(threading.Thread):
             try:
                 rv = fifo.read(1, t.read_timeout_ms)
             except self.timeout_error:
-                if not self._put(("timeout", time.time())):
-                    return
-                if time.monotonic() - last_data > t.stall_timeout_s:
-                    self._put(("error", *self._stalled()))
+                if not self._timed_out(last_data):
                     return
                 continue
             data = _as_words(rv.data)
             last_data = time.monotonic()
             if not self._put(("words", data, int(rv.elements_remaining), time.time())):
                 return
+
+    def _timed_out(self, last_data: float) -> bool:
+        """Record a read timeout; False when the loop must end (the queue is closed, or no data
+        came for the stall timeout since ``last_data``, monotonic s: then the error is queued)."""
+        if not self._put(("timeout", time.time())):
+            return False
+        if time.monotonic() - last_data > self.t.stall_timeout_s:
+            self._put(("error", *self._stalled()))
+            return False
+        return True
 
     def _stalled(self) -> QueueItem:
         return (AcquisitionError(
@@ -133,7 +137,8 @@ class DmaReader(threading.Thread):
 
 
 def _as_words(data: Any) -> np.ndarray:
-    """DMA data as uint64 words: numpy from the emulator, a list of ints from nifpga."""
+    """DMA data as uint64 words: a uint64 array from the emulator and from a real board's
+    :class:`~orbitrig.host.rio.NumpyWordFifo`; a list of ints from a bare nifpga FIFO."""
     if isinstance(data, np.ndarray):
         return np.ascontiguousarray(data, dtype=np.uint64).reshape(-1)
     return np.array(data, dtype=np.uint64).reshape(-1)

@@ -6,11 +6,18 @@ declared lost (:class:`DriveHeartbeatLost`, latched) and a safe stop request (Qu
 to rest; Enable off: then switch the power stage off; setpoint 0) is sent, and repeated every
 heartbeat cycle while the heartbeat stays missing. Every frame is encoded
 and decoded with cantools from the DBC; the frame id on the bus is the DBC's base id plus the
-drive's node id (CANopen style), so one DBC serves every node.
+drive's node id (CANopen style), so one DBC serves every node. The heartbeat is CANopen's
+(one byte, the NMT state); a drive that reports PreOperational or Stopped is sent an NMT Start.
+:class:`~orbitrig.host.drive_cia402.CiA402Drive` is the same interface for a CANopen CiA 402
+drive; the telemetry, latching, waiting and supervision here serve both.
 
 Units: the Python interface is SI (rad/s, rad/s², N·m, s); the wire carries rpm (the drive's own
-unit, as the DBC says), converted here at the edge. Commands are sent when they change (the
-drive holds the last one), so a one-shot ``orbitrig drive set-speed`` leaves the drive running.
+unit, as the DBC says), converted here at the edge. From the first command on, the latest
+command is sent again every ``command_period_s`` (the DBC's Command cycle time, 50 ms), so a
+drive with a command watchdog keeps running while this object is open; the drive holds the last
+one after :meth:`Drive.close`, so a one-shot ``orbitrig drive set-speed`` leaves it running.
+A command that cannot be sent by the refresh (a bus-off adapter), or an error frame reporting
+bus-off, latches :class:`DriveBusError`.
 
 Time: a sample's ``time_s`` is its Feedback frame's timestamp (python-can stamps UNIX seconds,
 in hardware where the adapter can; the simulated drive stamps the instant its values hold), so
@@ -45,7 +52,8 @@ import cantools
 
 from orbitrig.host.drive_defaults import RAD_S_PER_RPM as RAD_S_PER_RPM
 from orbitrig.host.drive_defaults import SIMULATED_DRIVE_TIMEOUT_S as SIMULATED_DRIVE_TIMEOUT_S
-from orbitrig.host.errors import DriveError, DriveFault, DriveHeartbeatLost, DriveTimeout
+from orbitrig.host.errors import (DriveBusError, DriveError, DriveFault, DriveHeartbeatLost,
+                                  DriveTimeout)
 
 DBC_PATH = Path(__file__).with_name("data") / "drive.dbc"
 SIMULATOR_GROUP = "orbitrig.simulators"
@@ -53,6 +61,8 @@ _FAULT_STATE = 4                  # the DBC's State "Fault"
 _SAME_CLOCK_S = 60.0              # frame stamps this close to the host clock are on it
 _RECENT_SAMPLES = 4096            # samples a waiter can still catch up on (~40 s at 10 ms)
 _RECV_POLL_S = 0.05               # the receive thread's longest wait (how fast close() ends it)
+_CAN_ERR_BUSOFF = 0x40            # error-frame class bit of bus-off (SocketCAN's CAN_ERR_BUSOFF)
+_NMT_PRE_OPERATIONAL, _NMT_STOPPED = 127, 4
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,7 @@ class DriveSample:
     fault: str
     fault_code: int
     setpoint_reached: bool
+    profile_state: str = ""        # the CiA 402 state name, for a CiA 402 drive
 
     @property
     def speed_rpm(self) -> float:
@@ -101,37 +112,27 @@ class Drive:
     """A rig drive node on a CAN bus. Use as a context manager or call :meth:`open`/:meth:`close`.
 
     ``heartbeat_timeout_s`` defaults to 5 × the DBC's Heartbeat cycle time; ``online_timeout_s``
-    is how long :meth:`open` waits for the first heartbeat and status."""
+    is how long :meth:`open` waits for the first heartbeat and status; ``command_period_s``
+    (default: the DBC's Command cycle time) is how often the latest command is sent again."""
+
+    protocol = "dbc"
 
     def __init__(self, interface: str = "virtual", channel: str = "orbitrig-drive",
                  node_id: int = 1, bitrate: int | None = None, *, dbc: str | Path = DBC_PATH,
                  heartbeat_timeout_s: float | None = None, online_timeout_s: float = 1.0,
+                 command_period_s: float | None = None,
                  bus: can.BusABC | None = None) -> None:
         if not 1 <= node_id <= 127:
             raise DriveError(f"drive node_id must be 1..127, got {node_id}")
-        try:
-            db = cantools.database.load_file(str(dbc))
-            if not isinstance(db, cantools.database.can.Database):
-                raise TypeError("a diagnostics database, not a CAN one")
-            self._m = {n: db.get_message_by_name(n)
-                       for n in ("Command", "Feedback", "Status", "Heartbeat")}
-        except (OSError, KeyError, TypeError,
-                cantools.database.UnsupportedDatabaseFormatError) as exc:
-            raise DriveError(f"{dbc}: not a usable drive DBC ({exc}); it needs Command, Feedback,"
-                             " Status and Heartbeat messages") from None
-        self.db = db
         self.interface, self.channel = interface, channel
         self.node_id, self.bitrate = node_id, bitrate
-        hb_cycle = (self._m["Heartbeat"].cycle_time or 100) / 1000.0
+        hb_cycle, cmd_cycle = self._load(dbc)
         self.heartbeat_period_s = hb_cycle
         self.heartbeat_timeout_s = heartbeat_timeout_s or 5.0 * hb_cycle
         self.online_timeout_s = online_timeout_s
-        st = self._m["Status"]
-        self._state_names = {int(k): str(v) for k, v in
-                             (st.get_signal_by_name("State").choices or {}).items()}
-        self._fault_names = {int(k): str(v) for k, v in
-                             (st.get_signal_by_name("FaultCode").choices or {}).items()}
-        self._ids = {self._m[n].frame_id + node_id: n for n in ("Feedback", "Status", "Heartbeat")}
+        self.command_period_s = command_period_s or cmd_cycle
+        if not self.command_period_s > 0:
+            raise DriveError(f"{self.where}: command_period_s must be > 0")
         self._bus = bus
         self._own_bus = bus is None
         self._receiver: threading.Thread | None = None
@@ -150,16 +151,46 @@ class Drive:
         self._subscribers: list[Callable[[DriveSample], None]] = []
         self._error_callbacks: list[Callable[[DriveError], None]] = []
         self.error: DriveError | None = None
-        self._cmd = {"SpeedSetpoint": 0.0, "Acceleration": 0, "Enable": 0, "QuickStop": 0,
-                     "FaultReset": 0, "Counter": 0}
-        self._send_lock = threading.Lock()
+        self._cmd: dict[str, float] = {"SpeedSetpoint": 0.0, "Acceleration": 0, "Enable": 0,
+                                       "QuickStop": 0, "FaultReset": 0, "Counter": 0}
+        self._commanded = False                   # a command was given: refresh it
+        self._nmt_start_at = -math.inf            # host monotonic time of the last NMT Start
+        self._send_lock = threading.RLock()
         self._closing = threading.Event()
         self._supervisor: threading.Thread | None = None
         self.stop_requests = 0
 
+    def _load(self, dbc: str | Path) -> tuple[float, float]:
+        """Read the DBC; returns the Heartbeat and Command cycle times, s."""
+        try:
+            db = cantools.database.load_file(str(dbc))
+            if not isinstance(db, cantools.database.can.Database):
+                raise TypeError("a diagnostics database, not a CAN one")
+            self._m = {n: db.get_message_by_name(n)
+                       for n in ("Command", "Feedback", "Status", "Heartbeat")}
+        except (OSError, KeyError, TypeError,
+                cantools.database.UnsupportedDatabaseFormatError) as exc:
+            raise DriveError(f"{dbc}: not a usable drive DBC ({exc}); it needs Command, Feedback,"
+                             " Status and Heartbeat messages") from None
+        self.db: cantools.database.can.Database | None = db
+        st = self._m["Status"]
+        self._state_names = {int(k): str(v) for k, v in
+                             (st.get_signal_by_name("State").choices or {}).items()}
+        self._fault_names = {int(k): str(v) for k, v in
+                             (st.get_signal_by_name("FaultCode").choices or {}).items()}
+        self._ids = {self._m[n].frame_id + self.node_id: n
+                     for n in ("Feedback", "Status", "Heartbeat")}
+        return ((self._m["Heartbeat"].cycle_time or 100) / 1000.0,
+                (self._m["Command"].cycle_time or 50) / 1000.0)
+
     @classmethod
     def from_rig(cls, drive: Any, **kwargs: Any) -> Drive:
-        """A Drive for a rig file's ``[drive]`` section (``orbitrig.fpga.rig.Drive``)."""
+        """A drive for a rig file's ``[drive]`` section (``orbitrig.fpga.rig.Drive``): called
+        on :class:`Drive`, the class its ``protocol`` names (a
+        :class:`~orbitrig.host.drive_cia402.CiA402Drive` for ``cia402``)."""
+        if cls is Drive:
+            from orbitrig.host.drive_select import drive_from_rig
+            return drive_from_rig(drive, **kwargs)
         return cls(drive.can_interface, drive.can_channel, drive.node_id,
                    getattr(drive, "bitrate", None), **kwargs)
 
@@ -189,11 +220,16 @@ class Drive:
                                             daemon=True)
         self._supervisor.start()
         try:
+            self._bring_up()
             self.wait_online(self.online_timeout_s)
-        except DriveError:
+        except BaseException:
             self.close()
             raise
         return self
+
+    def _bring_up(self) -> None:
+        """Protocol steps between opening the bus and the first sample (here none: the NMT
+        Start a pre-operational drive needs is sent when its heartbeat says so)."""
 
     def close(self) -> None:
         """Stop listening and release the bus (the drive keeps its last command)."""
@@ -238,12 +274,40 @@ class Drive:
                     # nothing queued at t_before or later: every frame sent before is read
                     self._read_up_to = t_before
                     msg = bus.recv(timeout=_RECV_POLL_S)
-                if msg is not None:
+                if msg is None:
+                    continue
+                if msg.is_error_frame:
+                    self._on_error_frame(msg)
+                else:
                     self._on_message(msg)
         except (can.CanError, OSError, ValueError):
             pass                                 # the bus went away (closed, adapter gone)
         finally:
             self._read_up_to = None              # supervision falls back to the host clock
+
+    def _on_error_frame(self, msg: can.Message) -> None:
+        """An error frame (SocketCAN-style class bits in the id): bus-off is latched."""
+        if msg.arbitration_id & _CAN_ERR_BUSOFF:
+            with self._cond:
+                self._latch_bus_error("the CAN adapter reports bus-off")
+                self._cond.notify_all()
+
+    def _latch_bus_error(self, what: str) -> None:
+        if not isinstance(self.error, (DriveBusError, DriveHeartbeatLost)):
+            self._latch(DriveBusError(f"{self.where}: {what}; the drive's own watchdog stops "
+                                      "it; check the CAN cabling, termination and bit rate"))
+
+    def _nmt_start(self) -> None:
+        """Send NMT Start to this node (at most once per heartbeat period)."""
+        now = time.monotonic()
+        if now - self._nmt_start_at < self.heartbeat_period_s or self._bus is None:
+            return
+        self._nmt_start_at = now
+        try:
+            self._bus.send(can.Message(arbitration_id=0, data=bytes((0x01, self.node_id)),
+                                       is_extended_id=False), timeout=0.1)
+        except can.CanError:
+            pass                    # tried again at the next heartbeat that says so
 
     def _on_message(self, msg: can.Message) -> None:
         name = self._ids.get(msg.arbitration_id)
@@ -261,6 +325,8 @@ class Drive:
                 self._last_hb = time.monotonic()
                 if self._reset is not None and t >= self._reset.t_asked:
                     self._reset.heartbeat_back = True
+                if int(d["NodeState"]) in (_NMT_PRE_OPERATIONAL, _NMT_STOPPED):
+                    self._nmt_start()
             elif name == "Status":
                 self._status = d
             elif name == "Feedback" and self._status is not None:
@@ -281,7 +347,8 @@ class Drive:
     def _publish(self, s: DriveSample, faulted: bool) -> None:
         """Latch or clear faults from the sample, then make it visible (under the lock)."""
         if faulted and self.error is None:
-            self._latch(DriveFault(f"{self.where}: drive fault {s.fault_code} {s.fault}; clear "
+            self._latch(DriveFault(f"{self.where}: drive fault {self._code(s.fault_code)} "
+                                   f"{s.fault}; clear "
                                    "the cause, then `orbitrig drive reset` or "
                                    "Drive.reset_fault()", s.fault_code, s.fault))
         r = self._reset
@@ -295,6 +362,11 @@ class Drive:
         self._recent.append(s)
         self._n_samples += 1
         self._call(self._subscribers, s)
+
+    @staticmethod
+    def _code(code: int) -> str:
+        """A fault code as messages show it (the DBC's FaultCode: decimal)."""
+        return str(code)
 
     def _latch(self, err: DriveError) -> None:
         self.error = err
@@ -310,14 +382,21 @@ class Drive:
                 callbacks.remove(cb)
 
     def _supervise(self) -> None:
-        tick = min(self.heartbeat_timeout_s / 4.0, 0.05)
-        last_stop = -math.inf
+        tick = min(self.heartbeat_timeout_s / 4.0, self.command_period_s / 2.0, 0.05)
+        last_stop = last_refresh = -math.inf
         while not self._closing.wait(tick):
             # Decide and send under the lock: a reset that saw the heartbeat come back is never
             # followed by a stop request decided before it.
             with self._cond:
                 hb = self._last_hb
                 now = time.monotonic()
+                if self._commanded and now - last_refresh >= self.command_period_s:
+                    last_refresh = now
+                    try:
+                        self._send()            # the latest command, again (the watchdog's)
+                    except DriveError as exc:
+                        self._latch_bus_error(f"commands cannot be sent ({exc})")
+                        self._cond.notify_all()
                 # Judged on what has been read: a receive thread that runs late (a loaded
                 # machine) has frames still queued, and a heartbeat may be among them.
                 read = self._read_up_to if self._read_up_to is not None else now
@@ -424,9 +503,11 @@ class Drive:
 
     # -- commanding ------------------------------------------------------------------------------
     def _send(self, **changes: float) -> None:
+        """Update the command with ``changes`` and send it (from then on also periodically)."""
         if self._bus is None:
             raise DriveError(f"{self.where}: not open")
         with self._send_lock:
+            self._commanded = True
             self._cmd.update(changes)
             self._cmd["Counter"] = (int(self._cmd["Counter"]) + 1) & 0xFF
             data = self._m["Command"].encode(self._cmd)
@@ -538,7 +619,7 @@ class Drive:
             code, name = err.code, err.name
         else:
             code, name = s.fault_code, s.fault
-        return DriveFault(f"{self.where}: fault {code} {name} still active after reset "
+        return DriveFault(f"{self.where}: fault {self._code(code)} {name} still active after reset "
                           f"({timeout_s:g} s); clear its cause first", code, name)
 
     def wait_settled(self, speed_rad_s: float, *, tolerance_rad_s: float = 0.5,

@@ -14,13 +14,15 @@ from typing import Any
 import numpy as np
 
 from orbitrig.host.drive_can import (RAD_S_PER_RPM, SIMULATED_DRIVE_TIMEOUT_S, Drive, DriveSample,
-                                     rpm, start_simulated_drive)
+                                     rpm)
+from orbitrig.host.drive_select import drive_from_rig, start_simulated
 from orbitrig.host.errors import DriveError, DriveHeartbeatLost, DriveTimeout
 
-#: One telemetry row per Feedback frame, with the latest Status merged in (the drive sends a
-#: cycle's Status just before its Feedback). ``time_s`` is the frame's timestamp on the host's
-#: clock (UNIX s; see :mod:`orbitrig.host.drive_can`); ``state``/``fault_code`` are the DBC's
-#: values.
+#: One telemetry row per Feedback frame (CiA 402: per TPDO1), with the latest Status (TPDO2)
+#: merged in (the drive sends a cycle's Status just before its Feedback). ``time_s`` is the
+#: frame's timestamp on the host's clock (UNIX s; see :mod:`orbitrig.host.drive_can`);
+#: ``state`` is the DBC's State code (CiA 402 states mapped onto it), ``fault_code`` the DBC's
+#: FaultCode or the CiA 402 error code 0x603F.
 TELEMETRY_DTYPE = np.dtype([
     ("time_s", "<f8"), ("speed_rad_s", "<f8"), ("setpoint_rad_s", "<f8"), ("torque_nm", "<f8"),
     ("state", "u1"), ("fault_code", "<u2"), ("setpoint_reached", "u1")])
@@ -152,7 +154,9 @@ class DriveHook:
     drive's telemetry in ``/drive`` and, with ``speed_rad_s``, ramps to that speed and waits
     until it has settled before the core is armed.
 
-    ``config`` is a rig file's ``[drive]`` (default: the recording's rig's). ``simulate`` (None:
+    ``config`` is a rig file's ``[drive]`` (default: the recording's rig's); its ``protocol``
+    picks the drive class (:func:`orbitrig.host.drive_select.drive_from_rig`) and the simulated
+    drive. ``simulate`` (None:
     when the interface is ``virtual``, a bus that only this process can reach) starts the
     simulated drive on that bus first; the heartbeat and online timeouts are then
     :data:`SIMULATED_DRIVE_TIMEOUT_S` unless ``heartbeat_timeout_s`` says otherwise. A drive
@@ -191,11 +195,14 @@ class DriveHook:
         simulate = self.simulate if self.simulate is not None else cfg.can_interface == "virtual"
         try:
             if simulate:
-                self.sim = start_simulated_drive(cfg.can_interface, cfg.can_channel, cfg.node_id,
-                                                 **self.simulator_options)
+                opts = dict(self.simulator_options)
+                if cfg.protocol == "cia402":      # the simulated node works in the rig's units
+                    opts.setdefault("velocity_unit_rpm", cfg.velocity_unit_rpm)
+                self.sim = start_simulated(cfg.protocol, cfg.can_interface, cfg.can_channel,
+                                           cfg.node_id, **opts)
             hb_timeout = self.heartbeat_timeout_s or \
                 (SIMULATED_DRIVE_TIMEOUT_S if simulate else None)
-            self.drive = Drive.from_rig(cfg, heartbeat_timeout_s=hb_timeout, online_timeout_s=(
+            self.drive = drive_from_rig(cfg, heartbeat_timeout_s=hb_timeout, online_timeout_s=(
                 SIMULATED_DRIVE_TIMEOUT_S if simulate else 1.0)).open()
             self.drive.on_error(lambda e: self.errors.append((time.time(), str(e))))
             if self.speed_rad_s is not None:

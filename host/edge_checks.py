@@ -21,9 +21,10 @@ one typical interval and a short history of edge counts per channel.
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
+from typing import Any
 
-import numba
 import numpy as np
 
 from orbitrig.calibration.sequence import GLITCH_FRACTION, time_order
@@ -41,8 +42,25 @@ _DISPLACED = 1 << 38
 _MIN_INTERVALS = 16
 
 
-@numba.njit(cache=True, nogil=True)
-def _scan(ticks, seq, short_below, long_above, min_normal):
+try:
+    numba: Any = importlib.import_module("numba")
+except ImportError:             # no numba here (e.g. the sbRIO): _scan is the numpy pass
+    numba = None
+
+
+def _scan_numpy(ticks: np.ndarray, seq: np.ndarray, short_below: float, long_above: float,
+                min_normal: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`_scan` with array operations (the same results), where numba is missing."""
+    d = np.diff(ticks)
+    is_short = d < short_below
+    is_long = ~is_short & (d > long_above)
+    consecutive = ((seq[1:] - seq[:-1]) & 0x7FFF) == 1
+    normal = d[~is_short & ~is_long].astype(np.float64)
+    med = float(np.median(normal)) if normal.size >= min_normal else 0.0
+    return np.flatnonzero(is_short), np.flatnonzero(is_long & consecutive), med
+
+
+def _scan_loop(ticks, seq, short_below, long_above, min_normal):
     """One pass over a channel's intervals: indices of the short ones (< ``short_below``
     ticks), of the long ones (> ``long_above`` with consecutive sequence numbers: edges the
     core never saw) and the median of the others (0 when fewer than ``min_normal``)."""
@@ -65,6 +83,9 @@ def _scan(ticks, seq, short_below, long_above, min_normal):
             nn += 1
     med = np.median(normal[:nn]) if nn >= min_normal else 0.0
     return short[:ns], long_[:nl], med
+
+
+_scan = numba.njit(cache=True, nogil=True)(_scan_loop) if numba is not None else _scan_numpy
 
 
 def glitch_pulses(short: np.ndarray) -> int:

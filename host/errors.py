@@ -8,12 +8,17 @@
         ├── RecordingError          a recording is missing, truncated, foreign or tampered
         ├── UsageError              an option or argument value is malformed (names the option)
         ├── OutputError             an output file or folder cannot be written (names it)
+        ├── ImportFormatError       a file to import lacks an item or holds bad data (names both)
         ├── ReportError             a report cannot be written (names the path)
         ├── ManifestError           a campaign manifest is malformed (names the file and key)
         ├── CampaignError           a campaign cannot run (output folder, scheduler, workers)
+        ├── TrendError              a trend cannot run (recordings that are not one run, a stall)
+        ├── CalibrationRefused      the calibration routine's verification refused the table
+        ├── ViewError               the live view cannot serve (recording, trend table, port)
         ├── DriveError              the rig drive failed or cannot be reached
         │   ├── DriveHeartbeatLost  the drive's heartbeat stopped (a stop request was sent)
         │   ├── DriveFault          the drive reports a fault (``code``, ``name``)
+        │   ├── DriveBusError       the CAN bus failed (bus-off, commands cannot be sent)
         │   └── DriveTimeout        the drive did not reach the requested state in time
         └── SensorError             anything about a sensor's iC-MQ
             ├── BridgeError         the serial bridge gave no valid answer after retries
@@ -23,18 +28,21 @@
             ├── VerifyError         a read-back differs from what was written (EEPROM untouched)
             └── SensorConfigError   a sensor configuration file is malformed (names file, key)
 
-``UsageError`` and ``SensorConfigError`` are also ``ValueError``s (a bad value handed in).
+``UsageError``, ``ImportFormatError`` and ``SensorConfigError`` are also ``ValueError``s (a bad
+value handed in).
 """
 
 from __future__ import annotations
 
 from orbitrig.fpga.errors import OrbitrigError
 
-__all__ = ["AcquisitionError", "BridgeError", "BridgeTimeoutError", "CampaignError",
-           "ChipReleaseError", "DriveError", "DriveFault", "DriveHeartbeatLost", "DriveTimeout",
-           "FirmwareError", "HostError", "I2CNakError", "ManifestError", "OutputError",
-           "RecordingError", "ReportError", "ResourceError", "SensorConfigError", "SensorError",
-           "UsageError", "VerifyError"]
+__all__ = ["AcquisitionError", "BridgeError", "BridgeTimeoutError", "CalibrationRefused",
+           "CampaignError",
+           "ChipReleaseError", "DriveBusError", "DriveError", "DriveFault", "DriveHeartbeatLost",
+           "DriveTimeout",
+           "FirmwareError", "HostError", "I2CNakError", "ImportFormatError", "ManifestError",
+           "OutputError", "RecordingError", "ReportError", "ResourceError", "SensorConfigError",
+           "SensorError", "TrendError", "UsageError", "VerifyError", "ViewError"]
 
 
 class HostError(OrbitrigError):
@@ -65,9 +73,21 @@ class UsageError(HostError, ValueError):
     it takes."""
 
 
+class CalibrationRefused(HostError):
+    """The calibration routine's second, independent acquisition disagrees with the table beyond
+    the uncertainties (a sensor moved, a loose ring, a speed that did not hold): nothing was
+    stored; the message names the sensor and the change. Fix the mounting and run it again."""
+
+
 class OutputError(HostError):
     """An output file cannot be written; the message names it (create its folder, or free the
     name)."""
+
+
+class ImportFormatError(HostError, ValueError):
+    """A file to import cannot become a recording: a column, channel or variable is missing, its
+    time is not increasing, its sampling rates differ, or a tachometer never crosses; the message
+    names the file and the item. Nothing was written: fix the file or the ``--map`` option."""
 
 
 # -- reports and campaigns ------------------------------------------------------------------
@@ -82,6 +102,16 @@ class ManifestError(HostError):
 
 class CampaignError(HostError):
     """A campaign cannot run (output folder, scheduler, workers); the message says what to do."""
+
+
+class TrendError(HostError):
+    """A trend cannot run: the recordings given are not segments of one run, or a followed
+    recording stopped growing before it was complete; the message names the file."""
+
+
+class ViewError(HostError):
+    """The live view cannot serve: its recording, trend table, address or port is unusable; the
+    message names the file or option at fault."""
 
 
 # -- the rig drive --------------------------------------------------------------------------
@@ -102,6 +132,11 @@ class DriveFault(DriveError):
         super().__init__(message)
         self.code = code
         self.name = name
+
+
+class DriveBusError(DriveError):
+    """The CAN bus failed under the drive (bus-off, commands that cannot be sent); check the
+    cabling, the termination and the bit rate, then reconnect."""
 
 
 class DriveTimeout(DriveError):

@@ -49,6 +49,9 @@ RETRYABLE = frozenset({ST_NAK_FRAME, ST_BUS_ERROR})
 MAX_PAYLOAD = 255
 MAX_TRANSFER = 64
 DEFAULT_BAUD = 115200
+#: How long opening a bridge waits for its first answer, s: a microcontroller board that resets
+#: when the port opens (DTR) needs a second or two before its firmware listens.
+DEFAULT_READY_TIMEOUT_S = 2.0
 ENTRY_POINT_GROUP = "orbitrig.serial_handlers"
 
 
@@ -201,11 +204,17 @@ class SerialBridge(I2CBridge):
 
     @classmethod
     def open(cls, url: str, *, baudrate: int = DEFAULT_BAUD, timeout_s: float = 0.25,
-             retries: int = 3) -> SerialBridge:
-        """Open the port at ``url`` and check the bridge speaks our protocol version."""
+             retries: int = 3, ready_timeout_s: float = DEFAULT_READY_TIMEOUT_S) -> SerialBridge:
+        """Open the port at ``url`` and check the bridge speaks our protocol version.
+
+        A board that resets when the port opens (DTR on many USB-serial microcontrollers)
+        answers only once it has booted: INFO is sent again, ``timeout_s`` apart, until an
+        answer comes or ``ready_timeout_s`` (s) has passed (at least ``retries`` + 1 attempts)."""
+        if not ready_timeout_s >= 0:
+            raise ValueError("ready_timeout_s must be >= 0")
         bridge = cls(open_port(url, baudrate), timeout_s=timeout_s, retries=retries, name=url)
         try:
-            info = bridge.info()
+            info = bridge.info(ready_timeout_s=ready_timeout_s)
             if info.protocol != PROTOCOL_VERSION:
                 raise BridgeError(f"port {url}: bridge '{info.name}' speaks protocol "
                                   f"v{info.protocol}, this host v{PROTOCOL_VERSION}; "
@@ -228,9 +237,10 @@ class SerialBridge(I2CBridge):
             self.port.close()
 
     # -- operations ----------------------------------------------------------------------
-    def info(self) -> BridgeInfo:
-        """Ask the bridge for its protocol version, largest transfer and name."""
-        p = self.transact(CMD_INFO, b"")
+    def info(self, ready_timeout_s: float = 0.0) -> BridgeInfo:
+        """Ask the bridge for its protocol version, largest transfer and name; unanswered
+        attempts go on until ``ready_timeout_s`` (s) has passed (a bridge still booting)."""
+        p = self.transact(CMD_INFO, b"", ready_timeout_s=ready_timeout_s)
         if len(p) < 2:
             raise BridgeError(f"port {self.description}: INFO answer too short ({len(p)} bytes); "
                               "is this an orbitrig bridge?")
@@ -273,11 +283,16 @@ class SerialBridge(I2CBridge):
                               "; update the bridge firmware") from None
 
     # -- the transaction with retries -------------------------------------------------------
-    def transact(self, cmd: int, payload: bytes) -> bytes:
-        """Send one request and return the ACK payload, retrying transport faults."""
+    def transact(self, cmd: int, payload: bytes, *, ready_timeout_s: float = 0.0) -> bytes:
+        """Send one request and return the ACK payload, retrying transport faults: ``retries``
+        more attempts, and more while attempts go unanswered until ``ready_timeout_s`` (s)."""
         self.stats.requests += 1
         last = ""
-        for _ in range(self.retries + 1):
+        until = time.monotonic() + ready_timeout_s
+        tries = 0
+        while tries <= self.retries or (last.startswith("no answer")
+                                        and time.monotonic() < until):
+            tries += 1
             self.stats.attempts += 1
             self._seq = (self._seq + 1) & 0xFF
             seq = self._seq
@@ -300,10 +315,13 @@ class SerialBridge(I2CBridge):
                 last = f"bridge answered {STATUS_NAMES[resp.code]}"
                 continue
             raise _Nak(resp.code)
-        tries = self.retries + 1
         err = BridgeTimeoutError if last.startswith("no answer") else BridgeError
+        waited = (f" (waited {ready_timeout_s:g} s for the bridge to start; a board that resets "
+                  "on open may need a longer --ready-timeout)"
+                  if ready_timeout_s > 0 and err is BridgeTimeoutError else "")
         raise err(f"port {self.description}: {last} after {tries} attempt"
-                  f"{'s' if tries > 1 else ''}; check the port, baud rate and bridge power")
+                  f"{'s' if tries > 1 else ''}{waited}; check the port, baud rate and bridge "
+                  "power")
 
     def _flush_input(self) -> None:
         # A late answer to an earlier attempt must not be taken for this one's.
@@ -361,6 +379,8 @@ class _Nak(Exception):
 
 
 def open_bridge(url: str, *, baudrate: int = DEFAULT_BAUD, timeout_s: float = 0.25,
-                retries: int = 3) -> I2CBridge:
-    """Open the bridge behind a port name or URL (the one adapter so far: :class:`SerialBridge`)."""
-    return SerialBridge.open(url, baudrate=baudrate, timeout_s=timeout_s, retries=retries)
+                retries: int = 3, ready_timeout_s: float = DEFAULT_READY_TIMEOUT_S) -> I2CBridge:
+    """Open the bridge behind a port name or URL (the one adapter so far: :class:`SerialBridge`;
+    ``ready_timeout_s``: how long to wait for a bridge that is still booting, s)."""
+    return SerialBridge.open(url, baudrate=baudrate, timeout_s=timeout_s, retries=retries,
+                             ready_timeout_s=ready_timeout_s)

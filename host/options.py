@@ -104,7 +104,9 @@ class DiagnosisOptions:
     harmonic number K; ``harmonics``: the harmonics summed in I; ``samples_per_rev``: the angle
     grid (None: the edge density); ``segment_revs``: Welch segment length (revolutions);
     ``probe_notch``: ``"auto"``, ``()`` (none) or bands (Hz); ``orbit_notch``: bands removed
-    from the angle-sensor orbit (Hz); ``use_probes``: diagnose the probes too."""
+    from the angle-sensor orbit (Hz); ``use_probes``: diagnose the probes too;
+    ``envelope_band``: the accelerometers' demodulation band (Hz; None: the kurtogram's);
+    ``use_envelope``: run the envelope diagnosis of the accelerometers."""
 
     bearing: str | None = None
     ring: str | None = None
@@ -117,6 +119,8 @@ class DiagnosisOptions:
     probe_notch: str | tuple[tuple[float, float], ...] = "auto"
     orbit_notch: tuple[tuple[float, float], ...] = ()
     use_probes: bool = True
+    envelope_band: tuple[float, float] | None = None
+    use_envelope: bool = True
 
     def __post_init__(self) -> None:
         if self.ring not in (None, "inner", "outer"):
@@ -167,6 +171,11 @@ class DiagnosisOptions:
                     kw[k] = tuple(parse_band(x, label(k)) for x in items)
             elif k == "no_probes":
                 kw["use_probes"] = not v
+            elif k == "no_envelope":
+                kw["use_envelope"] = not v
+            elif k == "envelope_band":
+                kw[k] = tuple(v) if isinstance(v, (tuple, list)) else parse_band(str(v),
+                                                                                  label(k))
             elif k in known:
                 kw[k] = v
         return cls(**kw)

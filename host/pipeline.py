@@ -28,16 +28,21 @@ from orbitrig.host.options import OrbitOptions as OrbitOptions
 from orbitrig.host.recording import Recording, Truth
 
 if TYPE_CHECKING:
+    from orbitrig.analysis.bearing_faults import EnvelopeResult
     from orbitrig.analysis.diagnosis import Diagnosis
+    from orbitrig.analysis.envelope import ShaftAngle
     from orbitrig.analysis.orbit import Orbit
     from orbitrig.analysis.probes import ProbeOrbit
     from orbitrig.calibration.signature import SignatureEstimate
     from orbitrig.calibration.table import CalibrationTable
+    from orbitrig.calibration.toothed_wheel import WheelEstimate
 
 __all__ = [
-    "CalibrationOptions", "CalibrationRun", "DiagnosisOptions", "DiagnosisRun", "OrbitOptions",
-    "RecordingArrays", "arrays_of", "calibrate", "diagnose", "orbit", "orbit_with_table",
-    "probe_orbit_of", "read_recording", "recording_notes", "speed_rpm", "table_for",
+    "CalibrationOptions", "CalibrationRun", "DiagnosisOptions", "DiagnosisRun", "EnvelopeRun",
+    "OrbitOptions", "RecordingArrays", "diagnose_any", "diagnose_envelope", "envelope_of",
+    "envelope_summary", "arrays_of", "calibrate", "calibrate_wheel", "diagnose", "orbit",
+    "orbit_with_table", "probe_orbit_of", "read_recording", "recording_notes", "speed_rpm",
+    "table_for",
 ]
 
 
@@ -49,8 +54,10 @@ class RecordingArrays:
 
     ``edges``: sensor name → :class:`~orbitrig.fpga.words.Edges` (ticks); ``gaps``: sensor →
     (n, 2) tick ranges no edge is interpolated across; ``analog_t``/``analog_code``: probe →
-    sample times (s from the start) and raw codes; ``gap_summary``/``notes``: what a command
-    must say about the recording's faults (:func:`recording_notes`)."""
+    sample times (s from the start) and raw codes (accelerometers too);
+    ``nominal_speed_rpm``/``tach_t``/``tach_ppr``: an imported recording's nominal speed and
+    tachometer pulses (s); ``gap_summary``/``notes``: what a command must say about the
+    recording's faults (:func:`recording_notes`)."""
 
     path: Path
     rig: Rig
@@ -64,6 +71,9 @@ class RecordingArrays:
     duration_s: float = 0.0
     gap_summary: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    nominal_speed_rpm: float | None = None
+    tach_t: np.ndarray | None = None
+    tach_ppr: int = 1
 
 
 #: event kinds that mark data the downstream steps skip, bridge or drop
@@ -120,7 +130,8 @@ def read_recording(path: str | Path, sensors: Sequence[str] | None = None,
 
     ``sensors``: the angle sensors to read (default: every sensor of the rig that has a channel
     in the recording); a name the recording lacks is a :class:`UsageError` naming it.
-    ``probes``: also read the probes' samples (a calibration needs none)."""
+    ``probes``: also read the analog samples, probes' and accelerometers' (a calibration needs
+    none)."""
     from orbitrig.calibration.sequence import time_order
 
     with Recording.open(path) as rec:
@@ -136,17 +147,21 @@ def read_recording(path: str | Path, sensors: Sequence[str] | None = None,
         edges = {n: rec.edges(n) for n in names}
         gaps = {n: rec.gaps(n) for n in edges}
         at, ac = {}, {}
-        for p in rig.probes if probes else ():
-            if p.name in rec.probes and rec.n_analog(p.name) > 0:
-                a = rec.analog(p.name)
+        for name, _ in rig.analog_channels if probes else ():
+            if name in rec.analog_names and rec.n_analog(name) > 0:
+                a = rec.analog(name)
                 ok = time_order(a.tick)        # samples of damaged words out of time order
-                at[p.name] = rec.seconds(a.tick[ok])
-                ac[p.name] = a.code[ok]
+                at[name] = rec.seconds(a.tick[ok])
+                ac[name] = a.code[ok]
         summary, notes = recording_notes(rec)
+        tach = rec.tach()
         return RecordingArrays(path=Path(rec.path), rig=rig, start_tick=rec.start_tick,
                                clock_hz=rec.clock_hz, edges=edges, gaps=gaps, analog_t=at,
                                analog_code=ac, truth=rec.truth, duration_s=rec.duration_s,
-                               gap_summary=summary, notes=notes)
+                               gap_summary=summary, notes=notes,
+                               nominal_speed_rpm=rec.nominal_speed_rpm,
+                               tach_t=None if tach is None else tach[0],
+                               tach_ppr=1 if tach is None else tach[1])
 
 
 def arrays_of(recording: RecordingArrays | str | Path) -> RecordingArrays:
@@ -192,23 +207,44 @@ class CalibrationRun:
 
 
 def calibrate(recording: RecordingArrays | str | Path,
-              options: CalibrationOptions = CalibrationOptions()) -> CalibrationRun:
+              options: CalibrationOptions = CalibrationOptions(),
+              source_sha256: str | None = None) -> CalibrationRun:
     """Estimate the encoder signature from a recording at roughly constant speed and make the
     calibration table (corrections in rad per edge). Raises ``EstimationError`` when the
-    recording cannot give one (too short, wrong rig, too few sensors for the joint method)."""
+    recording cannot give one (too short, wrong rig, too few sensors for the joint method).
+    ``source_sha256``: the table's record of its source (None: the SHA-256 of the recording's
+    file; ``""`` for a stretch of a long or growing recording, whose hash is not read)."""
     from orbitrig.calibration.procedure import estimate_from_edges, make_table
     from orbitrig.calibration.defaults import KNOTS_PER_REV
 
     arrays = arrays_of(recording)
+    if arrays.rig.encoder.toothed:
+        raise UsageError(f"{arrays.path}: the rig's encoder is a toothed wheel: orbitrig "
+                         "calibrate measures its tooth angles and gaps (calibrate_wheel); the "
+                         "signature table, orbit and diagnosis need a multipole ring")
     method = options.method or ("joint" if len(arrays.edges) > 1 else "single")
     est = estimate_from_edges(
         arrays.rig, arrays.edges, arrays.start_tick, arrays.clock_hz, method=method,
         gaps=arrays.gaps, direction=options.direction,
         knots_per_rev=KNOTS_PER_REV if options.knots_per_rev is None else options.knots_per_rev,
         window=options.window, check_period=options.check_period)
-    table = make_table(est, arrays.rig, source_file=arrays.path.name,
-                       source_sha256=file_sha256(arrays.path), orbitrig_version=version())
+    sha = file_sha256(arrays.path) if source_sha256 is None else source_sha256
+    table = make_table(est, arrays.rig, source_file=arrays.path.name, source_sha256=sha,
+                       orbitrig_version=version())
     return CalibrationRun(table=table, estimate=est, arrays=arrays)
+
+
+def calibrate_wheel(recording: RecordingArrays | str | Path) -> dict[str, WheelEstimate]:
+    """Per sensor, the toothed wheel's edge numbering, tooth angles, gaps and pitch (degrees;
+    :func:`orbitrig.calibration.toothed_wheel.estimate_wheel`) of a recording whose rig has
+    ``[encoder] teeth``."""
+    from orbitrig.calibration.toothed_wheel import estimate_wheel
+
+    arrays = arrays_of(recording)
+    rig = arrays.rig
+    return {name: estimate_wheel(name, (e.tick - arrays.start_tick) / arrays.clock_hz,
+                                 rig.encoder, rig.capture.edge_mode, n_sensors=len(arrays.edges))
+            for name, e in arrays.edges.items()}
 
 
 def table_for(arrays: RecordingArrays, calibration: CalibrationTable | str | Path | None,
@@ -355,7 +391,8 @@ def export_orbit(path: str | Path, result: Orbit, calibration_text: str, source:
 @dataclass
 class DiagnosisRun:
     """A diagnosed recording: the analysis result, the orbit it came from, the table applied,
-    what ``orbitrig diagnose --json`` prints (``summary``) and the report's fact lines."""
+    what ``orbitrig diagnose --json`` prints (``summary``, the one dict every consumer reads)
+    and the report's fact lines; ``envelope``: the accelerometers' envelope diagnoses."""
 
     diagnosis: Diagnosis
     orbit: Orbit
@@ -364,6 +401,146 @@ class DiagnosisRun:
     summary: dict[str, Any]
     facts: list[tuple[str, str]]
     arrays: RecordingArrays
+    envelope: list[EnvelopeResult] = field(default_factory=list)
+
+
+@dataclass
+class EnvelopeRun:
+    """A recording without angle sensors (imported vibration data) diagnosed by the envelope
+    analysis alone: ``summary`` (what ``orbitrig diagnose --json`` prints, the same keys as a
+    :class:`DiagnosisRun`'s where they apply), the fact lines, the arrays and the envelope
+    diagnoses. ``diagnosis`` is None (no orbit)."""
+
+    summary: dict[str, Any]
+    facts: list[tuple[str, str]]
+    arrays: RecordingArrays
+    envelope: list[EnvelopeResult]
+    diagnosis: None = None
+
+
+def shaft_angle_of(arrays: RecordingArrays, orbit: Orbit | None) -> ShaftAngle | None:
+    """The shaft angle for order tracking: the encoder's (the orbit's θ0), else an imported
+    tachometer's, else the nominal speed's (θ = 2π·f·t); None when the recording has none."""
+    from orbitrig.analysis.envelope import ShaftAngle
+
+    if orbit is not None:
+        return ShaftAngle(orbit.t, orbit.theta0, "encoder")
+    if arrays.tach_t is not None:
+        return ShaftAngle.from_pulses(arrays.tach_t, arrays.tach_ppr)
+    if arrays.nominal_speed_rpm is not None:
+        return ShaftAngle.constant(arrays.nominal_speed_rpm / 60.0, 0.0,
+                                   max(arrays.duration_s, 1.0))
+    return None
+
+
+def envelope_of(arrays: RecordingArrays, options: DiagnosisOptions = DiagnosisOptions(),
+                orbit: Orbit | None = None) -> list[EnvelopeResult]:
+    """The envelope diagnosis of every accelerometer with samples (g), order-tracked on
+    :func:`shaft_angle_of`; a nominal speed is refined from the shaft's harmonics in each
+    channel's spectrum (within ±1 %). Empty when the rig has no accelerometer (or
+    ``options.use_envelope`` is off); a :class:`UsageError` when no shaft speed is known."""
+    from orbitrig.analysis.bearing_faults import EnvelopeSettings, envelope_diagnosis
+    from orbitrig.analysis.envelope import ShaftAngle, refine_speed
+
+    accs = [a for a in arrays.rig.accelerometers
+            if a.name in arrays.analog_t and arrays.analog_t[a.name].size >= 1024]
+    if not accs or not options.use_envelope:
+        return []
+    bearing = options.bearing_of(arrays.rig)
+    angle = shaft_angle_of(arrays, orbit)
+    if angle is None:
+        raise UsageError(f"{arrays.path}: no shaft speed for the envelope diagnosis: no angle "
+                         "sensor, tachometer or nominal speed (import with --speed-rpm RPM or "
+                         "--tach VARIABLE)")
+    settings = EnvelopeSettings(band_hz=options.envelope_band)
+    out = []
+    for a in accs:
+        t = arrays.analog_t[a.name]
+        x = arrays.analog_code[a.name].astype(np.float64) * a.g_per_code
+        fs = (t.size - 1) / float(t[-1] - t[0])     # ticks round each step: the mean rate
+        band = options.envelope_band
+        if band is not None and not band[0] < fs / 2:
+            raise UsageError(f"--envelope-band {band[0]:g}:{band[1]:g}: starts above the "
+                             f"Nyquist frequency of '{a.name}' ({fs / 2:g} Hz)")
+        ang = angle
+        note = None
+        if angle.source == "nominal":
+            f_nom = angle.mean_speed_hz
+            f, lvl = refine_speed(x, fs, f_nom)
+            ang = ShaftAngle.constant(f, float(t[0]), float(t[-1]))
+            note = (f"nominal speed {60 * f_nom:.1f} rpm; {60 * f:.1f} rpm from the shaft "
+                    f"harmonics (mean {lvl:.1f} dB above the local median)" if f != f_nom else
+                    f"nominal speed {60 * f_nom:.1f} rpm used as it is (no shaft harmonic "
+                    "stands out near it)")
+        r = envelope_diagnosis(x, fs, ang, bearing, a.name, float(t[0]), settings)
+        if note:
+            r.notes.insert(0, note)
+        out.append(r)
+    return out
+
+
+def envelope_summary(results: Sequence[EnvelopeResult]) -> dict[str, Any]:
+    """The JSON keys of the envelope diagnosis: ``bearing_faults`` (a list of ``{"channel",
+    "fault", "order", "harmonics", "snr_db"}``, empty when none is found) and ``envelope``
+    (per channel: the band chosen, the speed, the evidence per fault kind)."""
+    return {"bearing_faults": [row for r in results for row in r.fault_rows()],
+            "envelope": [r.summary() for r in results]}
+
+
+def envelope_facts(results: Sequence[EnvelopeResult]) -> list[tuple[str, str]]:
+    """One report line per accelerometer: the band and the faults called."""
+    facts = []
+    for r in results:
+        how = (f"kurtogram, kurtosis {r.kurtogram.kurtosis_max:.2f}" if r.kurtogram is not None
+               else "given")
+        called = "; ".join(f"{e.fault} at order {e.order:.4f} ({e.harmonics} harmonics, "
+                           f"{e.snr_db:.1f} dB)" for e in r.faults) or "no fault stands out"
+        facts.append((f"envelope {r.channel}",
+                      f"band {r.band_hz[0]:.0f}-{r.band_hz[1]:.0f} Hz ({how}), "
+                      f"{60 * r.speed_hz:.1f} rpm ({r.speed_source}): {called}"))
+    return facts
+
+
+def has_edges(arrays: RecordingArrays) -> bool:
+    """Whether any angle sensor of the recording has edges (else only the envelope diagnosis
+    applies)."""
+    return any(len(e.tick) for e in arrays.edges.values())
+
+
+def diagnose_envelope(recording: RecordingArrays | str | Path,
+                      options: DiagnosisOptions = DiagnosisOptions()) -> EnvelopeRun:
+    """The envelope diagnosis alone (a recording without angle sensors: imported vibration
+    data): the bearing faults the accelerometers show."""
+    arrays = arrays_of(recording)
+    if not options.use_envelope:
+        raise UsageError(f"{arrays.path}: no angle sensor, and --no-envelope leaves nothing to "
+                         "diagnose")
+    env = envelope_of(arrays, options)
+    if not env:
+        raise UsageError(f"{arrays.path}: no angle sensor with edges and no accelerometer with "
+                         "samples: nothing to diagnose")
+    bearing = options.bearing_of(arrays.rig)
+    rpm = 60.0 * env[0].speed_hz
+    out = {"recording": str(arrays.path), "speed_rpm": rpm, "duration_s": arrays.duration_s,
+           "sensors": [], "bearing": bearing.name, "gaps": arrays.gap_summary,
+           **envelope_summary(env), "notes": list(arrays.notes)}
+    facts = [("recording", f"{arrays.path} ({arrays.duration_s:.2f} s, no angle sensor: the "
+                           "envelope diagnosis alone)"),
+             ("bearing", f"{bearing.name} ({bearing.kind}, {bearing.n_elements} elements)"),
+             *envelope_facts(env)]
+    return EnvelopeRun(summary=out, facts=facts, arrays=arrays, envelope=env)
+
+
+def diagnose_any(recording: RecordingArrays | str | Path,
+                 calibration: CalibrationTable | str | Path | None = None,
+                 options: DiagnosisOptions = DiagnosisOptions(),
+                 orbit_options: OrbitOptions = OrbitOptions()) -> DiagnosisRun | EnvelopeRun:
+    """:func:`diagnose` for a recording with angle-sensor edges, :func:`diagnose_envelope`
+    for one without (``orbitrig diagnose``)."""
+    arrays = arrays_of(recording)
+    if not has_edges(arrays):
+        return diagnose_envelope(arrays, options)
+    return diagnose(arrays, calibration, options, orbit_options)
 
 
 def truth_comparison(d: Diagnosis, arrays: RecordingArrays) -> dict[str, Any] | None:
@@ -436,7 +613,9 @@ def diagnose(recording: RecordingArrays | str | Path,
              orbit_options: OrbitOptions = OrbitOptions()) -> DiagnosisRun:
     """Calibrate (or apply ``calibration``: see :func:`table_for`), reconstruct the orbit and
     diagnose one recording: fault order, cage order, the ellipse's semi-major axis L (m), the
-    defect direction and the spectral indicator I, from the angle sensors and the probes."""
+    defect direction and the spectral indicator I, from the angle sensors and the probes; and
+    the envelope diagnosis of the accelerometers (:func:`envelope_of`). A recording without
+    angle-sensor edges (imported vibration data) is for :func:`diagnose_envelope`."""
     from orbitrig.analysis.diagnosis import diagnose as diagnose_orbit
 
     arrays = arrays_of(recording)
@@ -454,6 +633,8 @@ def diagnose(recording: RecordingArrays | str | Path,
            "calibration": cal_text, "gaps": arrays.gap_summary}
     if truth is not None:
         out["truth"] = truth
+    env = envelope_of(arrays, options, result)
+    out.update(envelope_summary(env))
+    facts = facts_of(d, arrays, cal_text, rpm, truth, bearing, ring) + envelope_facts(env)
     return DiagnosisRun(diagnosis=d, orbit=result, table=table, calibration_text=cal_text,
-                        summary=out, facts=facts_of(d, arrays, cal_text, rpm, truth, bearing,
-                                                    ring), arrays=arrays)
+                        summary=out, facts=facts, arrays=arrays, envelope=env)

@@ -65,14 +65,16 @@ def _open_h5(path: Path) -> h5py.File:
         raise RecordingError(f"{path}: no such file")
     if path.is_dir():
         raise RecordingError(f"{path}: is a directory, not a recording")
+    # Without HDF5's file lock: recordings are written in SWMR mode, where readers need none,
+    # and a reader's lock would make the writer's final reopen (its closing attributes) wait.
     try:
-        return h5py.File(path, "r")
+        return h5py.File(path, "r", locking=False)
     except OSError as exc:
         msg = str(exc)
         if "already open for write" in msg or "consistency flags" in msg:
             # written in SWMR mode and still open (or killed): read it as an SWMR reader
             try:
-                return h5py.File(path, "r", swmr=True)
+                return h5py.File(path, "r", swmr=True, locking=False)
             except OSError as exc2:
                 msg = str(exc2)
         if "signature" in msg.lower():
@@ -179,14 +181,17 @@ class Recording:
         if not self.clock_hz > 0:
             raise self._err(f"root attribute 'clock_hz' is {self.clock_hz}")
         self.source = attr_text(self._attr("source"))
-        self._ds("raw/words", np.uint64)
+        #: made by ``orbitrig import`` from another program's file: no /raw/words
+        self.imported = bool(self._f.attrs.get("imported", False))
+        if not self.imported or "raw/words" in self._f:
+            self._ds("raw/words", np.uint64)
         self._ds("events", EVENT_DTYPE)
         for s in self.rig.sensors:
             for k, dt in _EDGE_COLUMNS:
                 self._ds(f"edges/{s.name}/{k}", dt)
-        for p in self.rig.probes:
+        for name in self.analog_names:
             for k, dt in _ANALOG_COLUMNS:
-                self._ds(f"analog/{p.name}/{k}", dt)
+                self._ds(f"analog/{name}/{k}", dt)
 
     # -- metadata ---------------------------------------------------------------------------
     @property
@@ -229,14 +234,41 @@ class Recording:
         """Probe names (the rig's order)."""
         return [p.name for p in self.rig.probes]
 
+    @property
+    def accelerometers(self) -> list[str]:
+        """Accelerometer names (the rig's order)."""
+        return [a.name for a in self.rig.accelerometers]
+
+    @property
+    def nominal_speed_rpm(self) -> float | None:
+        """A nominal shaft speed given at import (rev/min; None when none was)."""
+        v = self._f.attrs.get("nominal_speed_rpm")
+        return None if v is None else float(v)
+
+    def tach(self) -> tuple[np.ndarray, int] | None:
+        """An imported tachometer's pulse times (s since the start) and pulses per revolution,
+        or None."""
+        if "tach/t" not in self._f:
+            return None
+        return self._read(self._f["tach/t"]), int(self._f["tach"].attrs.get("ppr", 1))
+
+    @property
+    def analog_names(self) -> list[str]:
+        """Every analog channel: the probes, then the accelerometers."""
+        return [n for n, _ in self.rig.analog_channels]
+
     # -- data -------------------------------------------------------------------------------
     @property
     def n_words(self) -> int:
-        """Number of raw words."""
+        """Number of raw words (0 in an imported recording)."""
+        if "raw/words" not in self._f:
+            return 0
         return int(self._f["raw/words"].shape[0])
 
     def words(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Raw DMA words ``[start, stop)`` (uint64)."""
+        if "raw/words" not in self._f:
+            return np.zeros(0, np.uint64)
         return self._read(self._f["raw/words"], start, stop)
 
     def _read(self, ds: h5py.Dataset, start: int = 0, stop: int | None = None) -> np.ndarray:
@@ -261,13 +293,13 @@ class Recording:
         return min(self._f[f"edges/{sensor}/{k}"].shape[0] for k in ("tick", "level", "seq"))
 
     def analog(self, probe: str) -> W.Samples:
-        """Decoded samples of one probe: tick (int64) and code (int16)."""
-        self._known(probe, self.probes, "probe")
+        """Decoded samples of one probe or accelerometer: tick (int64) and code (int16)."""
+        self._known(probe, self.analog_names, "analog channel")
         return W.Samples(*self._group(f"analog/{probe}", ("tick", "code")))
 
     def n_analog(self, probe: str) -> int:
-        """Number of samples of one probe."""
-        self._known(probe, self.probes, "probe")
+        """Number of samples of one probe or accelerometer."""
+        self._known(probe, self.analog_names, "analog channel")
         return min(self._f[f"analog/{probe}/{k}"].shape[0] for k in ("tick", "code"))
 
     def _known(self, name: str, names: list[str], what: str) -> None:
@@ -363,7 +395,7 @@ class Recording:
             k = self.n_edges(s)
             if k:
                 best = max(best, int(self._f[f"edges/{s}/tick"][k - 1]))
-        for p in self.probes:
+        for p in self.analog_names:
             k = self.n_analog(p)
             if k:
                 best = max(best, int(self._f[f"analog/{p}/tick"][k - 1]))
@@ -380,14 +412,17 @@ class Recording:
 
     def verify(self, chunk_words: int = 1 << 20) -> list[str]:
         """Check the decoded views against the raw words (re-decoded in chunks, bounded memory)
-        and the completion checksum. Returns the list of problems (empty: consistent)."""
+        and the completion checksum. Returns the list of problems (empty: consistent; an
+        imported recording has no raw words to check against)."""
+        if "raw/words" not in self._f:
+            return []
         problems: list[str] = []
         dec = W.StreamDecoder()
         sha = hashlib.sha256()
         ch_sensor = {s.channel: s.name for s in self.rig.sensors}
-        ch_probe = {p.channel: p.name for p in self.rig.probes}
+        ch_probe = {ch: name for name, ch in self.rig.analog_channels}
         pos_e = {s: 0 for s in self.sensors}
-        pos_a = {p: 0 for p in self.probes}
+        pos_a = {p: 0 for p in self.analog_names}
         n = self.n_words
         bad = set()
         for start in range(0, n, chunk_words):
@@ -451,13 +486,14 @@ class Recording:
             "words": self.n_words,
             "invalid_words": int(inv["count"].sum()),
             "edges": {s: self.n_edges(s) for s in self.sensors},
-            "analog": {p: self.n_analog(p) for p in self.probes},
+            "analog": {p: self.n_analog(p) for p in self.analog_names},
             "overflow_events": int(ovf.size),
             "dropped_events": int(ovf["count"].sum()),
             "events": by_kind,
             "gaps": int(len(self.gaps())),
             "drive_samples": int(self._f["drive"].shape[0]) if "drive" in self._f else 0,
             "has_truth": self.has_truth,
+            "imported": self.imported,
             "fault_order": self._truth_attrs().get("fault_order"),
         }
 

@@ -39,6 +39,22 @@ def _now() -> float:
     return time.time()
 
 
+def _reopen(path: Path, wait_s: float = 10.0) -> h5py.File:
+    """The closed recording opened for writing its final attributes. A reader that has it open
+    at that moment (``orbitrig trend --follow``, the browser view, ``orbitrig info``) holds
+    the file lock for a short read: retried for ``wait_s``."""
+    t_end = time.monotonic() + wait_s
+    while True:
+        try:
+            return h5py.File(path, "r+")
+        except OSError as exc:
+            locked = "unable to lock file" in str(exc) or getattr(exc, "errno", None) in (
+                errno.EAGAIN, errno.EACCES)
+            if not locked or time.monotonic() > t_end:
+                raise
+            time.sleep(0.05)
+
+
 #: room kept free for the file's metadata, the last events and the final attributes (bytes)
 _META_RESERVE = 1 << 20
 
@@ -87,6 +103,22 @@ class _Column:
         return self.written + self.pending
 
 
+class _NoWords(_Column):
+    """The place of ``/raw/words`` in a recording made without it (an imported one)."""
+
+    def __init__(self, path: Path) -> None:  # noqa: D107 - no dataset behind it
+        self.path = path
+        self.parts, self.pending, self.written = [], 0, 0
+
+    def add(self, arr: np.ndarray) -> None:
+        if arr.size:
+            raise RecordingError(f"{self.path}: this recording has no /raw/words (it was made "
+                                 "from decoded data)")
+
+    def write(self) -> None:
+        pass
+
+
 class RecordingWriter:
     """Writes one recording; every object exists before streaming, then the file runs in SWMR.
 
@@ -100,12 +132,13 @@ class RecordingWriter:
                  clock_hz: float, firmware: Mapping[str, Any] | None = None,
                  truth: Any = None, attrs: Mapping[str, Any] | None = None,
                  overwrite: bool = False, compression: str | None = None,
-                 flush_words: int = 1 << 20) -> None:
+                 flush_words: int = 1 << 20, raw_words: bool = True) -> None:
         self.path = Path(path)
         self.rig = rig
         self.start_tick = int(start_tick)
         self.clock_hz = float(clock_hz)
         self.flush_words = int(flush_words)
+        self.raw_words = bool(raw_words)
         self._lock = threading.Lock()
         self._sha = hashlib.sha256()
         self._closed = False
@@ -160,9 +193,12 @@ class RecordingWriter:
         root.update(attrs)
         for key, val in root.items():
             f.attrs[key] = attr_value(val)
-        raw = f.create_group("raw")
-        self.words = self._dataset(raw, "words", np.uint64, RAW_CHUNK_WORDS, compression)
-        raw["words"].attrs["meaning"] = "64-bit capture words exactly as read from the DMA FIFO"
+        if self.raw_words:
+            raw = f.create_group("raw")
+            self.words = self._dataset(raw, "words", np.uint64, RAW_CHUNK_WORDS, compression)
+            raw["words"].attrs["meaning"] = "64-bit capture words exactly as read from the DMA FIFO"
+        else:       # an imported recording: the decoded views are all there is
+            self.words = _NoWords(self.path)
         self.edges: dict[str, tuple[_Column, _Column, _Column]] = {}
         g = f.create_group("edges")
         for s in rig.sensors:
@@ -175,13 +211,18 @@ class RecordingWriter:
                                   self._dataset(sg, "seq", np.uint16, COLUMN_CHUNK, compression))
         self.analog: dict[str, tuple[_Column, _Column]] = {}
         g = f.create_group("analog")
-        for p in rig.probes:
-            pg = g.create_group(p.name)
-            pg.attrs.update({"channel": p.channel, "angle_deg": p.angle_deg,
-                             "volts_per_code": p.volts_per_code,
-                             "metres_per_volt": p.metres_per_volt})
-            self.analog[p.name] = (self._dataset(pg, "tick", np.int64, COLUMN_CHUNK, compression),
-                                   self._dataset(pg, "code", np.int16, COLUMN_CHUNK, compression))
+        groups: list[tuple[str, dict[str, object]]] = [
+            (p.name, {"channel": p.channel, "angle_deg": p.angle_deg,
+                      "volts_per_code": p.volts_per_code, "metres_per_volt": p.metres_per_volt})
+            for p in rig.probes]
+        groups += [(a.name, {"channel": a.channel, "axis_deg": a.axis_deg, "kind": "accelerometer",
+                             "volts_per_code": a.volts_per_code, "volts_per_g": a.volts_per_g})
+                   for a in rig.accelerometers]
+        for name, attrs in groups:
+            pg = g.create_group(name)
+            pg.attrs.update(attrs)
+            self.analog[name] = (self._dataset(pg, "tick", np.int64, COLUMN_CHUNK, compression),
+                                 self._dataset(pg, "code", np.int16, COLUMN_CHUNK, compression))
         self.events = self._dataset(f, "events", EVENT_DTYPE, 256, None)
         f["events"].attrs["kinds"] = json_attr(EVENT_KINDS)
         self.drive = self._dataset(f, "drive", DRIVE_DTYPE, 1024, None)
@@ -206,9 +247,11 @@ class RecordingWriter:
                 if v is not None:
                     tg.attrs[key] = v
             tg.attrs["attrs_json"] = json_attr(tattrs)
-            tg.attrs.update({"t": "s since arm", "theta0": "rad", "x": "m", "y": "m"})
+            # a board's truth may give more columns on the same time axis (the defect's size)
+            extra = dict(truth.columns()) if hasattr(truth, "columns") else {}
+            tg.attrs.update({"t": "s since arm", "theta0": "rad", "x": "m", "y": "m", **extra})
             self.truth = {k: self._dataset(tg, k, np.float64, COLUMN_CHUNK, compression)
-                          for k in ("t", "theta0", "x", "y")}
+                          for k in ("t", "theta0", "x", "y", *extra)}
             sig = tg.create_group("signature")
             for name, arr in dict(truth.signature()).items():
                 sig.create_dataset(name, data=np.asarray(arr, dtype=np.float64))
@@ -325,7 +368,7 @@ class RecordingWriter:
         return room
 
     def _bulk(self) -> list[_Column]:
-        cols = [self.words, self.drive]
+        cols = [self.words, self.drive] if self.raw_words else [self.drive]
         for group in (self.edges, self.analog, self.config):
             for c in group.values():
                 cols.extend(c)
@@ -431,7 +474,7 @@ class RecordingWriter:
                  "unwritten_words": np.int64(self.unwritten_words)}
         attrs.update(final or {})
         try:
-            with h5py.File(self.path, "r+") as f:
+            with _reopen(self.path) as f:
                 for key, val in attrs.items():
                     f.attrs[key] = attr_value(val)
         except (OSError, RuntimeError) as exc:

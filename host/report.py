@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orbitrig.analysis import plots
+from orbitrig.analysis import envelope_plots, plots
+from orbitrig.analysis.bearing_faults import EnvelopeResult
 from orbitrig.analysis.diagnosis import Diagnosis
 from orbitrig.common import version
 from orbitrig.host.errors import ReportError
@@ -113,11 +114,13 @@ def _um(v: float) -> str:
     return f"{v * 1e6:.3f}"
 
 
-def summary_table(runs: Sequence[tuple[str, Diagnosis]]) -> list[list[str]]:
+def summary_table(runs: Sequence[tuple[str, Diagnosis | None]]) -> list[list[str]]:
     """The key figures of each run and source as table rows (header first)."""
     rows = [["run", "source", "fault order f̂0", "cage order", "L (µm)", "defect axis (°)",
              "larger excursions (°)", "I", "residual RMS (µm)"]]
     for name, d in runs:
+        if d is None:
+            continue
         for src in [d.angle] + ([d.probes] if d.probes is not None else []):
             e = src.ellipse
             rows.append([name, src.label, f"{src.fault.estimated:.4f}", f"{d.cage_order:.4f}",
@@ -128,8 +131,67 @@ def summary_table(runs: Sequence[tuple[str, Diagnosis]]) -> list[list[str]]:
     return rows
 
 
-def diagnosis_images(name: str, d: Diagnosis) -> list[Image]:
-    """The per-run figures: orbits, principal-direction projection, order spectra."""
+def _called(r: EnvelopeResult) -> str:
+    return "; ".join(f"{e.fault} at {e.order:.3f} ({e.harmonics} harmonics, {e.snr_db:.1f} dB)"
+                     for e in r.faults) or "no fault stands out"
+
+
+def side_by_side_table(runs: Sequence[Run]) -> list[list[str]]:
+    """What each method sees, one row per run and method (header first): the angle sensors'
+    and the probes' orbit indicators (fault order found, L, I) and each accelerometer's
+    envelope diagnosis (band, faults called)."""
+    rows = [["run", "method", "what it sees"]]
+    for r in runs:
+        d = r.diagnosis
+        if d is not None:
+            for src in [d.angle] + ([d.probes] if d.probes is not None else []):
+                f = src.fault
+                rows.append([r.name, f"orbit, {src.label}",
+                             f"fault order {f.estimated:.4f} ("
+                             f"{'a line stands out' if f.detected else 'no line stands out'}),"
+                             f" L {_um(src.ellipse.semi_major_axis_m)} µm, "
+                             f"I {src.indicator.value:.3f}"])
+        for e in r.envelope:
+            rows.append([r.name, f"envelope, accelerometer {e.channel}",
+                         f"band {e.band_hz[0]:.0f}-{e.band_hz[1]:.0f} Hz: {_called(e)}"])
+    return rows
+
+
+def envelope_images(name: str, results: Sequence[EnvelopeResult]) -> list[Image]:
+    """The envelope diagnosis's figures of one run: per accelerometer, the kurtogram (when it
+    chose the band) and the envelope spectrum with the fault bands."""
+    stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+    out = []
+    for r in results:
+        ch = "".join(c if c.isalnum() or c in "-_" else "_" for c in r.channel)
+        if r.kurtogram is not None:
+            out.append(Image(f"{stem}-{ch}-kurtogram", f"{name}: fast kurtogram of {r.channel}", (
+                "Spectral kurtosis of the accelerometer signal in the bands of the 1/3-binary "
+                "tree (level k: 2^k bands; top row: the whole band). Impulsive bearing shocks "
+                "raise it in the bands their resonance excites; the outlined band, the largest "
+                "kurtosis among the bands wide enough for the fault harmonics, is demodulated."),
+                plots.png_bytes(envelope_plots.kurtogram_figure(r.kurtogram))))
+        out.append(Image(f"{stem}-{ch}-envelope", f"{name}: envelope spectrum of {r.channel}", (
+            "Welch PSD of the squared envelope of the band, order-tracked on the shaft angle "
+            f"({r.speed_source}), in dB above its running median. Shaded: "
+            f"±{100 * r.settings.search:.0f} % around the first "
+            "harmonics of each fault order of the test bearing (inner BPFI, outer BPFO, element "
+            "2·BSF, cage FTF); dashed: the harmonics of a fault called (dotted: the rotating "
+            f"ring's ±1 shaft-order sidebands). Result: {_called(r)}."),
+            plots.png_bytes(envelope_plots.envelope_spectrum_figure(r))))
+    return out
+
+
+def diagnosis_images(name: str, d: Diagnosis | None,
+                     envelope: Sequence[EnvelopeResult] = ()) -> list[Image]:
+    """The per-run figures: orbits, principal-direction projection, order spectra, then the
+    envelope diagnosis's (kurtogram, envelope spectrum)."""
+    if d is None:
+        return envelope_images(name, envelope)
+    return _orbit_images(name, d) + envelope_images(name, envelope)
+
+
+def _orbit_images(name: str, d: Diagnosis) -> list[Image]:
     stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
     f0 = d.fault_order_used
     return [
@@ -177,8 +239,9 @@ class Run:
     (label, value) such as the recording, the calibration used and the truth comparison."""
 
     name: str
-    diagnosis: Diagnosis
+    diagnosis: Diagnosis | None
     facts: list[tuple[str, str]] = field(default_factory=list)
+    envelope: list[EnvelopeResult] = field(default_factory=list)
 
 
 _READING = (
@@ -194,24 +257,39 @@ _READING = (
     "docs/explanation/diagnosis-chain.md explains each step.")
 
 
+_SIDE_BY_SIDE = (
+    "Each method on the same recording: the orbit from the angle sensors and from the probes "
+    "(the fault order found in the non-synchronous orbit, L and I) and the classical envelope "
+    "analysis of each accelerometer (a fault is called when three of its first four harmonics "
+    "stand 10 dB above the envelope spectrum's running median, or two by 15 dB on average). "
+    "docs/explanation/envelope-diagnosis.md explains the envelope chain.")
+
+
 def diagnosis_report(path: str | Path, title: str, runs: Sequence[Run],
                      notes: Sequence[str] = (), source: str = "",
                      png_dir: str | Path | None = None) -> list[Path]:
     """Write the report of one or more diagnosed runs (summary table, per-run facts and
     figures, comparison figures); returns the files written (HTML first, then PNGs)."""
     named = [(r.name, r.diagnosis) for r in runs]
-    sections = [Section("Summary", [_READING], summary_table(named))]
+    orbit_runs = [(n, d) for n, d in named if d is not None]
+    sections = []
+    if orbit_runs:
+        sections.append(Section("Summary", [_READING], summary_table(named)))
+    if any(r.envelope for r in runs):
+        sections.append(Section("Side by side", [_SIDE_BY_SIDE], side_by_side_table(runs)))
     for r in runs:
         d = r.diagnosis
         facts = [["item", "value"]] + [[k, v] for k, v in r.facts]
-        facts.append(["settings", f"fault order f0 {d.settings.fault_order:.4f}, "
-                                  f"{d.settings.n_elements} elements, "
-                                  f"{d.angle.order.samples_per_rev} samples/rev, "
-                                  f"{d.angle.order.n_revs} rev"])
-        for n in d.notes:
+        if d is not None:
+            facts.append(["settings", f"fault order f0 {d.settings.fault_order:.4f}, "
+                                      f"{d.settings.n_elements} elements, "
+                                      f"{d.angle.order.samples_per_rev} samples/rev, "
+                                      f"{d.angle.order.n_revs} rev"])
+        for n in (d.notes if d is not None else []) + [x for e in r.envelope for x in e.notes]:
             facts.append(["note", n])
-        sections.append(Section(r.name, [], facts, diagnosis_images(r.name, d)))
-    sections.append(Section("Indicators", [], [], comparison_images(named)))
+        sections.append(Section(r.name, [], facts, diagnosis_images(r.name, d, r.envelope)))
+    if orbit_runs:
+        sections.append(Section("Indicators", [], [], comparison_images(orbit_runs)))
     return write_report(path, title, sections, default_meta(source or ", ".join(
         r.name for r in runs)), notes, png_dir)
 

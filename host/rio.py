@@ -6,6 +6,18 @@ imported only then; the NI-RIO C library loads when the session is created). Any
 entry-point group and the factory is called as ``factory(target, bitfile=None, **options)``; this
 is how the emulator is reached without ``host`` importing ``sim``.
 
+A real board's bitfile is checked before the session opens (:func:`check_bitfile`): the ``Words``
+DMA FIFO (U64, target-to-host), every register of :func:`orbitrig.fpga.registers.register_map`
+with its type and direction, the signature. Its session options are nifpga's own
+(:data:`RIO_OPTIONS`); any other is refused, naming it. ``reset_if_last_session_on_exit=true``
+resets the FPGA VI when the session closes. DMA reads go into numpy arrays
+(:class:`NumpyWordFifo`), never through per-word Python objects.
+
+The environment variable ``ORBITRIG_NIFPGA_LIBRARY=NAME:ARG`` replaces the NI-RIO C library
+with the stand-in registered as ``NAME`` in the ``orbitrig.nifpga_libraries`` entry-point group
+(``sim:SCENARIO.toml``: the emulated sbRIO behind ``RIO0``) before the session is created, so the
+real nifpga code path runs without NI drivers.
+
 After opening, the firmware identity and major version, the bitfile signature (against the rig
 file's ``[capture] signature`` when set), the capture clock and the channel counts are checked.
 Every check only *reads*: a mismatch closes the session and stops with :class:`FirmwareError`
@@ -14,6 +26,8 @@ before any register is written.
 
 from __future__ import annotations
 
+import ctypes
+import os
 import re
 from dataclasses import asdict, dataclass
 from importlib.metadata import EntryPoint, entry_points
@@ -21,14 +35,21 @@ from pathlib import Path
 from collections.abc import Mapping
 from typing import Any
 
-from orbitrig.fpga.board import (EmulatedBoard, FpgaSession, GroundTruth, SessionRegister,
-                                 WordFifo)
+import numpy as np
+
+from orbitrig.fpga.bitfile import LV_TYPES, TARGET_TO_HOST, fifo_directions
+from orbitrig.fpga.board import (EmulatedBoard, FpgaSession, GroundTruth, ReadValues,
+                                 SessionRegister, WordFifo)
 from orbitrig.fpga.errors import OrbitrigError
-from orbitrig.fpga.registers import DMA_FIFO_NAME, FIRMWARE_ID, FIRMWARE_VERSION
+from orbitrig.fpga.registers import DMA_FIFO_NAME, FIRMWARE_ID, FIRMWARE_VERSION, register_map
 from orbitrig.fpga.rig import Rig
 from orbitrig.host.errors import FirmwareError, ResourceError
 
 RESOURCE_GROUP = "orbitrig.resources"
+LIBRARY_GROUP = "orbitrig.nifpga_libraries"
+LIBRARY_ENV = "ORBITRIG_NIFPGA_LIBRARY"
+#: the session options of a real board: nifpga.Session's keywords
+RIO_OPTIONS = ("no_run", "reset_if_last_session_on_exit")
 _SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*):(.*)$", re.S)
 _NI_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
@@ -102,6 +123,10 @@ class BoardSession:
         self.truth: GroundTruth | None = (session.truth if isinstance(session, EmulatedBoard)
                                           else None)
         self._closed = False
+        self._fifos: Mapping[str, WordFifo] = session.fifos
+        if not emulated:
+            self._fifos = {name: NumpyWordFifo(f) if name == DMA_FIFO_NAME else f
+                           for name, f in session.fifos.items()}
 
     @property
     def registers(self) -> Mapping[str, SessionRegister]:
@@ -111,8 +136,8 @@ class BoardSession:
 
     @property
     def fifos(self) -> Mapping[str, WordFifo]:
-        """``fifos["Words"]``: the target-to-host DMA FIFO."""
-        return self.session.fifos
+        """``fifos["Words"]``: the target-to-host DMA FIFO (a real board's reads into numpy)."""
+        return self._fifos
 
     def read(self, name: str) -> int:
         """Read one register (int)."""
@@ -122,11 +147,21 @@ class BoardSession:
         """Write one register."""
         self.session.registers[name].write(value)
 
+    def ensure_running(self) -> None:
+        """Run a real board's FPGA VI if it is not running (opened with ``no_run``: its
+        controls are written first, then it runs)."""
+        if self.emulated:
+            return
+        state = getattr(self.session, "fpga_vi_state", None)
+        if state is not None and getattr(state, "name", "Running") != "Running":
+            self.session.run()  # type: ignore[attr-defined]
+
     def close(self) -> None:
-        """Close the underlying session (once)."""
+        """Close the underlying session (once), as its context manager does: a real board's
+        ``reset_if_last_session_on_exit`` option decides whether the FPGA VI is reset."""
         if not self._closed:
             self._closed = True
-            self.session.close()
+            self.session.__exit__(None, None, None)
 
     def __enter__(self) -> BoardSession:
         return self
@@ -226,8 +261,14 @@ def _open_rio(resource: str, bitfile: str | Path | None, rig: Rig | None,
     if bitfile is None or str(bitfile) == "":
         raise ResourceError(f"{resource}: a real board needs its bitfile: set [capture] bitfile "
                             "in the rig file or pass --bitfile FILE.lvbitx")
+    unknown = sorted(set(options) - set(RIO_OPTIONS))
+    if unknown:
+        raise ResourceError(f"{resource}: unknown session option '{unknown[0]}' for a real board "
+                            f"(known: {', '.join(RIO_OPTIONS)}; --pace is for the emulator)")
     bf = _load_bitfile(Path(bitfile))
+    check_bitfile(bf, Path(bitfile))
     check_signature(bf.signature, rig, str(bitfile))
+    _install_library()
     import nifpga
     from nifpga import status
     from nifpga.statuscheckedlibrary import LibraryNotFoundError
@@ -249,6 +290,113 @@ def _open_rio(resource: str, bitfile: str | Path | None, rig: Rig | None,
         raise ResourceError(f"{resource}: NI-RIO error {exc.get_code()} "
                             f"({exc.get_code_string()}) while opening {bitfile}") from None
     return session, bf.signature
+
+
+def _install_library() -> None:
+    """Install the NI-RIO library stand-in named by ``ORBITRIG_NIFPGA_LIBRARY``, if set."""
+    spec = os.environ.get(LIBRARY_ENV, "").strip()
+    if not spec:
+        return
+    name, _, arg = spec.partition(":")
+    eps = {ep.name.lower(): ep for ep in entry_points(group=LIBRARY_GROUP)}
+    ep = eps.get(name.strip().lower())
+    if ep is None:
+        raise ResourceError(f"{LIBRARY_ENV}={spec}: no NI-RIO library stand-in '{name}' "
+                            f"(known: {', '.join(sorted(eps)) or 'none'}); unset it to use "
+                            "the NI-RIO driver")
+    try:
+        ep.load()(arg)
+    except OrbitrigError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any failure of the plug-in becomes one line
+        raise ResourceError(f"{LIBRARY_ENV}={spec}: the stand-in failed to load "
+                            f"({type(exc).__name__}: {exc})") from None
+
+
+def check_bitfile(bf: Any, path: Path) -> None:
+    """The bitfile must describe the capture core: the ``Words`` DMA FIFO of U64 words,
+    target to host; every register of :func:`~orbitrig.fpga.registers.register_map` with its
+    type and direction (indicator for ``R``, control otherwise); a signature. ``bf`` is the
+    parsed ``nifpga.Bitfile``. Raises :class:`FirmwareError` naming the first item at fault."""
+    hint = "load the orbitrig capture core's bitfile (see fpga/SPEC.md section 8)"
+    if not str(bf.signature or "").strip():
+        raise FirmwareError(f"{path}: the bitfile has no signature: {hint}")
+    fifo = bf.fifos.get(DMA_FIFO_NAME)
+    if fifo is None:
+        raise FirmwareError(f"{path}: the bitfile has no DMA FIFO '{DMA_FIFO_NAME}': {hint}")
+    if str(fifo.datatype) != "U64":
+        raise FirmwareError(f"{path}: DMA FIFO '{DMA_FIFO_NAME}' has elements of type "
+                            f"{fifo.datatype}, the core's are U64: {hint}")
+    try:
+        directions = fifo_directions(Path(path).read_text(encoding="utf-8", errors="replace"))
+    except Exception as exc:  # noqa: BLE001 - nifpga read it; report anything else as one line
+        raise FirmwareError(f"{path}: cannot read the DMA FIFO directions ({exc})") from None
+    direction = directions.get(DMA_FIFO_NAME, "")
+    if direction != TARGET_TO_HOST:
+        raise FirmwareError(f"{path}: DMA FIFO '{DMA_FIFO_NAME}' is "
+                            f"{direction or 'of no stated direction'}, the core's is "
+                            f"{TARGET_TO_HOST}: {hint}")
+    for name, reg in register_map().items():
+        got = bf.registers.get(name)
+        want_dir = "an indicator" if reg.access == "R" else "a control"
+        if got is None:
+            raise FirmwareError(f"{path}: the bitfile has no register '{name}' "
+                                f"({reg.type}, {want_dir}): {hint}")
+        got_type = str(got.datatype)
+        if got.is_array() or got_type != reg.type:
+            shown = f"an array of {got.datatype}" if got.is_array() else got_type
+            raise FirmwareError(f"{path}: register '{name}' is {shown} in the bitfile, the "
+                                f"core's is {reg.type} ({LV_TYPES[reg.type]}): {hint}")
+        got_dir = "an indicator" if got.is_indicator else "a control"
+        if got_dir != want_dir:
+            raise FirmwareError(f"{path}: register '{name}' is {got_dir} in the bitfile, the "
+                                f"core's is {want_dir}: {hint}")
+
+
+class NumpyWordFifo:
+    """A real board's ``Words`` FIFO (a ``nifpga`` ``_FIFO`` of U64) whose reads fill a numpy
+    array through nifpga's status-checked ``ReadFifoU64`` entry point: no Python object per
+    word. ``configure``/``start``/``stop`` and everything else go to nifpga's FIFO."""
+
+    def __init__(self, fifo: Any) -> None:
+        self._fifo = fifo
+        # nifpga's _FIFO keeps its status-checked library, session and FIFO number (nifpga 22);
+        # a FIFO without them is read through its own read() and converted
+        try:
+            self._read_u64: Any = fifo._nifpga["ReadFifoU64"]
+            self._session = fifo._session
+            self._number = fifo._number
+        except (AttributeError, KeyError, TypeError):
+            self._read_u64 = None
+
+    def configure(self, requested_depth: int) -> int:
+        """Host-side buffer depth (elements); returns the depth granted."""
+        return int(self._fifo.configure(requested_depth))
+
+    def start(self) -> None:
+        """Start the DMA transfer."""
+        self._fifo.start()
+
+    def stop(self) -> None:
+        """Stop the DMA transfer."""
+        self._fifo.stop()
+
+    def read(self, number_of_elements: int, timeout_ms: int = 0) -> ReadValues:
+        """``ReadValues(uint64 array, elements_remaining)``: exactly ``number_of_elements``
+        words, waiting up to ``timeout_ms`` ms (−1: forever); nifpga's errors as ``read``."""
+        n = int(number_of_elements)
+        if self._read_u64 is None:
+            rv = self._fifo.read(n, timeout_ms)
+            return ReadValues(np.asarray(rv.data, dtype=np.uint64), int(rv.elements_remaining))
+        out = np.empty(n, np.uint64)
+        remaining = ctypes.c_size_t()
+        self._read_u64(self._session, self._number,
+                       out.ctypes.data_as(ctypes.POINTER(ctypes.c_uint64)), n,
+                       int(timeout_ms) & 0xFFFFFFFF, remaining)
+        return ReadValues(out, int(remaining.value))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._fifo, name)
 
 
 def check_signature(signature: str, rig: Rig | None, what: str) -> None:
@@ -312,4 +460,5 @@ def check_rig_fits(info: FirmwareInfo, rig: Rig, resource: str) -> None:
                             "fix [[sensor]] channel")
     if rig.n_analog > info.n_analog:
         raise FirmwareError(f"{resource}: {rig.source} uses analog channel {rig.n_analog - 1} "
-                            f"but the firmware has {info.n_analog}: fix [[probe]] channel")
+                            f"but the firmware has {info.n_analog}: fix the [[probe]] or "
+                            "[[accelerometer]] channel")

@@ -35,7 +35,7 @@ class StreamRecorder:
         self.start_tick = int(start_tick)
         self.decoder = W.StreamDecoder(heartbeat_ticks)
         self.sensor_of = {s.channel: s.name for s in rig.sensors}
-        self.probe_of = {p.channel: p.name for p in rig.probes}
+        self.probe_of = {ch: name for name, ch in rig.analog_channels}
         self.epr = {s.name: rig.edges_per_rev(s) for s in rig.sensors}
         self.depth = max(int(host_fifo_depth), 1)
         self.silence = int(round(tuning.silence_s * self.clock))
@@ -47,7 +47,7 @@ class StreamRecorder:
         self.overflows = 0
         self.dropped = 0
         self.edges = {s.name: 0 for s in rig.sensors}
-        self.samples = {p.name: 0 for p in rig.probes}
+        self.samples = {name: 0 for name, _ in rig.analog_channels}
         self.events: dict[str, int] = {}
         self.last_edge: dict[str, int | None] = {s.name: None for s in rig.sensors}
         self.silent = {s.name: False for s in rig.sensors}

@@ -7,7 +7,14 @@ whoever starts it: ``sim`` does not import ``host``), encoded and decoded with c
   stop, fault reset;
 - sends ``Status`` (state, fault, ramp setpoint) and then ``Feedback`` (measured speed, torque),
   both with the same Counter, every Feedback cycle, and ``Heartbeat`` every Heartbeat cycle
-  (cycle times from the DBC).
+  (cycle times from the DBC): the one-byte CANopen heartbeat with its NMT state;
+- obeys CANopen NMT commands (id 0x000): with ``pre_operational`` it starts PreOperational and
+  sends only its heartbeat until an NMT Start.
+
+:class:`SimulatedDrive` is also the base of the CiA 402 drive (:mod:`orbitrig.sim.drive_cia402`):
+the protocol lives in :meth:`~SimulatedDrive._load`, :meth:`~SimulatedDrive._on_frame`,
+:meth:`~SimulatedDrive._send_cycle`, :meth:`~SimulatedDrive._send_heartbeat` and
+:meth:`~SimulatedDrive._fault_code`; the motion, the clock and the frame grid are shared.
 
 Dynamics (:mod:`orbitrig.sim.drive_dynamics`, closed form): the setpoint goes through a ramp (the
 commanded acceleration, or ``max_accel_rpm_s``), and the speed follows the ramp with a first-order
@@ -54,7 +61,10 @@ RAD_S_PER_RPM = 2.0 * math.pi / 60.0
 DISABLED, READY, RUNNING, STOPPING, FAULT = range(5)
 _POWERED = (RUNNING, STOPPING, READY)
 _STOPPED_RPM = 0.5
-_NODE_OPERATIONAL = 5
+NMT_OPERATIONAL, NMT_STOPPED, NMT_PRE_OPERATIONAL, NMT_BOOT = 5, 4, 127, 0
+#: NMT command specifier → the state it enters (CiA 301); 0x81/0x82 reset, then boot.
+NMT_COMMANDS = {0x01: NMT_OPERATIONAL, 0x02: NMT_STOPPED, 0x80: NMT_PRE_OPERATIONAL,
+                0x81: NMT_BOOT, 0x82: NMT_BOOT}
 _TORQUE_LIMIT_NM = 327.67            # the DBC's Torque range
 #: The most a late drive thread catches up, s: older cyclic frames are skipped. Longer than any
 #: host's heartbeat timeout (an in-process host waits 5 s), so a stall it cannot cover is a
@@ -90,7 +100,7 @@ class SimulatedDrive:
                  viscous_nm_s_rad: float = 0.01, coast_time_constant_s: float = 2.0,
                  period_s: float | None = None, heartbeat_period_s: float | None = None,
                  reached_window_rpm: float = 2.0, command_timeout_s: float | None = None,
-                 bus: can.BusABC | None = None) -> None:
+                 pre_operational: bool = False, bus: can.BusABC | None = None) -> None:
         if not 1 <= node_id <= 127:
             raise DriveSimError(f"node_id must be 1..127, got {node_id}")
         for name, v in (("time_constant_s", time_constant_s), ("max_speed_rpm", max_speed_rpm),
@@ -102,26 +112,16 @@ class SimulatedDrive:
                           ("command_timeout_s", command_timeout_s)):
             if opt is not None and not opt > 0:
                 raise DriveSimError(f"{name} must be > 0 (or None), got {opt}")
-        try:
-            db = cantools.database.load_file(str(dbc))
-            if not isinstance(db, cantools.database.can.Database):
-                raise DriveSimError(f"{dbc}: not a usable drive DBC (not a CAN database)")
-            self.db = db
-            self._cmd = self.db.get_message_by_name("Command")
-            self._fb = self.db.get_message_by_name("Feedback")
-            self._st = self.db.get_message_by_name("Status")
-            self._hb = self.db.get_message_by_name("Heartbeat")
-        except (OSError, KeyError, cantools.database.UnsupportedDatabaseFormatError) as exc:
-            raise DriveSimError(f"{dbc}: not a usable drive DBC ({exc})") from None
         self.node_id = node_id
+        cycle_s, heartbeat_s = self._load(dbc)
         self.tau = time_constant_s
         self.max_speed_rpm = max_speed_rpm
         self.max_accel_rpm_s = max_accel_rpm_s
         self.inertia = inertia_kg_m2
         self.viscous = viscous_nm_s_rad
         self.coast_tau = coast_time_constant_s
-        self.period_s = period_s or (self._fb.cycle_time or 10) / 1000.0
-        self.heartbeat_period_s = heartbeat_period_s or (self._hb.cycle_time or 100) / 1000.0
+        self.period_s = period_s or cycle_s
+        self.heartbeat_period_s = heartbeat_period_s or heartbeat_s
         self.window_rpm = reached_window_rpm
         self.command_timeout_s = command_timeout_s
         self._bus = bus
@@ -148,8 +148,9 @@ class SimulatedDrive:
         self.commands: list[ReceivedCommand] = []
         self._heartbeat = True
         self._silent = False
+        self.nmt_state = NMT_PRE_OPERATIONAL if pre_operational else NMT_OPERATIONAL
+        self.nmt_commands: list[tuple[float, int]] = []
         self._counter = 0
-        self._hb_counter = 0
         # the motion, and the clock's bookkeeping
         t = self.now()
         self._segment = SpeedSegment(t, 0.0, False, self.coast_tau)
@@ -158,6 +159,54 @@ class SimulatedDrive:
         self._t_grid: float | None = None     # the cyclic frames' grid origin (set by start)
         self._k_fb = 1
         self._k_hb = 0
+
+    # -- the protocol ---------------------------------------------------------------------------
+    def _load(self, source: str | Path) -> tuple[float, float]:
+        """Read the protocol description (here the DBC); returns the default cyclic-frame and
+        heartbeat periods, s."""
+        try:
+            db = cantools.database.load_file(str(source))
+            if not isinstance(db, cantools.database.can.Database):
+                raise DriveSimError(f"{source}: not a usable drive DBC (not a CAN database)")
+            self.db = db
+            self._cmd = self.db.get_message_by_name("Command")
+            self._fb = self.db.get_message_by_name("Feedback")
+            self._st = self.db.get_message_by_name("Status")
+            self._hb = self.db.get_message_by_name("Heartbeat")
+        except (OSError, KeyError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+            raise DriveSimError(f"{source}: not a usable drive DBC ({exc})") from None
+        return (self._fb.cycle_time or 10) / 1000.0, (self._hb.cycle_time or 100) / 1000.0
+
+    def _on_frame(self, msg: can.Message, t: float) -> None:
+        """A frame from the bus, acting at ``t`` (lock held)."""
+        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+            return
+        if msg.arbitration_id == 0:
+            self._on_nmt(bytes(msg.data), t)
+        elif msg.arbitration_id == self._cmd.frame_id + self.node_id and \
+                self.nmt_state == NMT_OPERATIONAL:
+            self._on_command(msg, t)
+
+    def _on_nmt(self, data: bytes, t: float) -> None:
+        """An NMT command (CiA 301: command specifier, node id or 0 for all)."""
+        if len(data) != 2 or data[1] not in (0, self.node_id) or data[0] not in NMT_COMMANDS:
+            return
+        self.nmt_commands.append((t, data[0]))
+        state = NMT_COMMANDS[data[0]]
+        if state == NMT_BOOT:
+            self._reset_node(t, application=data[0] == 0x81)
+            self._send_heartbeat_frame(t, NMT_BOOT)          # the boot-up message
+            state = NMT_PRE_OPERATIONAL
+        self.nmt_state = state
+
+    def _reset_node(self, t: float, application: bool) -> None:
+        """NMT reset: the power stage goes off (the shaft coasts) and the command is forgotten."""
+        def mutate() -> None:
+            self.enable = self.quick_stop = False
+            self.target_rpm = 0.0
+            if self.state != FAULT:
+                self.state = DISABLED
+        self._change(t, mutate)
 
     # -- clock and state ---------------------------------------------------------------------
     def now(self) -> float:
@@ -226,6 +275,8 @@ class SimulatedDrive:
         with self._lock:
             self._t_grid = self._t_done = max(self.now(), self._t_done)
             self._k_fb, self._k_hb = 1, 0
+            if self.nmt_state == NMT_PRE_OPERATIONAL:
+                self._send_heartbeat_frame(self._t_grid, NMT_BOOT)    # the boot-up message
         self._thread = threading.Thread(target=self._run, name=f"sim-drive-{self.node_id}",
                                         daemon=True)
         self._thread.start()
@@ -310,7 +361,6 @@ class SimulatedDrive:
     # -- the loop ----------------------------------------------------------------------------------
     def _run(self) -> None:
         assert self._bus is not None
-        cmd_id = self._cmd.frame_id + self.node_id
         while not self._stop.is_set():
             with self._lock:
                 due = self._next_due()
@@ -324,9 +374,7 @@ class SimulatedDrive:
                     continue
                 t = self._bus_time(msg)
                 self._catch_up(t)               # frames owed before the message, first
-                if msg.arbitration_id == cmd_id and not msg.is_extended_id \
-                        and not msg.is_error_frame:
-                    self._on_command(msg, t)
+                self._on_frame(msg, t)
 
     def _next_due(self) -> float:
         if self._t_grid is None:
@@ -422,7 +470,7 @@ class SimulatedDrive:
             self._change(t, self._set_state(READY if self.enable else DISABLED))
             p = self._segment.at(t)
         self._counter = (self._counter + 1) & 0xFF
-        if self._silent:
+        if self._silent or self.nmt_state != NMT_OPERATIONAL:
             return
         goal = self.target_rpm if self.state == RUNNING else 0.0
         reached = self.state in (RUNNING, READY) and abs(p.speed_rpm - goal) <= self.window_rpm
@@ -440,9 +488,11 @@ class SimulatedDrive:
     def _send_heartbeat(self, t: float) -> None:
         if self._silent or not self._heartbeat:
             return
-        self._hb_counter = (self._hb_counter + 1) & 0xFF
-        self._put(t, self._hb.frame_id, self._hb.encode(
-            {"NodeState": _NODE_OPERATIONAL, "Counter": self._hb_counter}))
+        self._send_heartbeat_frame(t, self.nmt_state)
+
+    def _send_heartbeat_frame(self, t: float, state: int) -> None:
+        """The CANopen heartbeat (or, with state 0, boot-up) frame: one byte, the NMT state."""
+        self._put(t, 0x700, bytes((state & 0x7F,)))
 
     def _put(self, t: float, base_id: int, data: bytes) -> None:
         if self._bus is None:

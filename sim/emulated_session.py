@@ -14,7 +14,8 @@ entry point :func:`open_session`.
 
 from __future__ import annotations
 
-import hashlib
+import dataclasses
+
 import math
 from pathlib import Path
 from typing import Any
@@ -24,10 +25,11 @@ import numpy.typing as npt
 from nifpga.nifpga import FpgaViState
 
 from orbitrig.fpga import words as W
+from orbitrig.fpga.bitfile import core_signature
 from orbitrig.fpga.board import WordArray
 from orbitrig.fpga.memory_board import MemoryBoard, MemoryWordFifo
 from orbitrig.fpga.model import CoreConfig
-from orbitrig.fpga.registers import FIRMWARE_ID, FIRMWARE_VERSION, LIVE_REGISTERS
+from orbitrig.fpga.registers import LIVE_REGISTERS
 from orbitrig.fpga.rig import Rig
 from orbitrig.sim.emulation import Emulation
 from orbitrig.sim.errors import EmulatorError, ScenarioError
@@ -35,7 +37,8 @@ from orbitrig.sim.pacing import PacedRun, parse_pace
 from orbitrig.sim.scenario import Scenario
 
 _IDENTITY = ("FirmwareId", "FirmwareVersion", "ClockHz", "NumDigital", "NumAnalog", "FifoDepth")
-_OPTIONS = {"pace", "duration_s", "no_run", "threads", "reset_if_last_session_on_exit"}
+_OPTIONS = {"pace", "duration_s", "no_run", "threads", "reset_if_last_session_on_exit",
+            "speed_rpm", "seed"}
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -48,7 +51,8 @@ class EmulatedTruth:
 
     def drain(self) -> dict[str, FloatArray]:
         """New samples since the last call: ``t`` (s since arm), ``theta0`` (rad), ``x``, ``y``
-        (m; the shaft centre at the encoder plane in the sensors' frame)."""
+        (m; the shaft centre at the encoder plane in the sensors' frame), and the
+        :meth:`columns` (the defect's size, m)."""
         s = self._session
         with s.lock:
             s.paced_run.catch_up()
@@ -57,6 +61,11 @@ class EmulatedTruth:
     def signature(self) -> dict[str, FloatArray]:
         """Per sensor, rad per edge of one revolution (true angle of edge i minus its nominal)."""
         return self._session.emulation.signature()
+
+    def columns(self) -> dict[str, str]:
+        """The columns :meth:`drain` gives beside t, theta0, x, y (name → unit): the defect's
+        ``defect_width_m`` and ``defect_depth_m`` against time when the scenario has one."""
+        return self._session.emulation.truth_columns()
 
     def attrs(self) -> dict[str, Any]:
         """Plain attributes for ``/truth``: defect, fault_order, cage_order, seeds, …"""
@@ -241,18 +250,18 @@ class EmulatedSession(MemoryBoard):
 
 
 def _bitfile_signature(cfg: CoreConfig) -> str:
-    """The emulated bitfile's signature: 32 upper-case hex digits derived from the firmware
-    identity and build generics (what ``nifpga.Bitfile(...).signature`` looks like)."""
-    text = f"orbitrig-emulated {FIRMWARE_ID:08X} {FIRMWARE_VERSION} {cfg.n_digital} " \
-           f"{cfg.n_analog} {cfg.clock_hz} {cfg.fifo_depth}"
-    return hashlib.sha256(text.encode()).hexdigest()[:32].upper()
+    """The emulated bitfile's signature (that of :func:`orbitrig.fpga.bitfile.core_signature`
+    for the build generics)."""
+    return core_signature(cfg.n_digital, cfg.n_analog, cfg.clock_hz, cfg.fifo_depth)
 
 
 def open_session(target: str, bitfile: str | None = None, **options: Any) -> EmulatedSession:
     """The ``orbitrig.resources`` factory ``sim``: ``target`` is the scenario file (resource
     ``sim:<scenario.toml>``); options ``pace`` ("realtime" | "fast" | factor), ``duration_s``
     (the board stops by itself after it; default the scenario's, 0: never), ``no_run``,
-    ``threads``.
+    ``threads``, ``speed_rpm`` (a constant shaft speed instead of the scenario's: the speed a
+    drive was set to) and ``seed`` (instead of the scenario's ``[run].seed``: an independent
+    run of the same rig).
     ``bitfile`` is accepted and ignored (the emulator carries its own firmware)."""
     unknown = set(options) - _OPTIONS
     if unknown:
@@ -260,6 +269,14 @@ def open_session(target: str, bitfile: str | None = None, **options: Any) -> Emu
                             f"(known: {', '.join(sorted(_OPTIONS))})")
     path = _resolve(target)
     sc = Scenario.load(path)
+    if options.get("speed_rpm") is not None or options.get("seed") is not None:
+        run = dict(sc.run)
+        if options.get("speed_rpm") is not None:
+            run.update(speed_rpm=float(options["speed_rpm"]), speed_profile=None)
+        if options.get("seed") is not None:
+            run["seed"] = int(options["seed"])
+        sc = dataclasses.replace(sc, run=run)
+        sc.validate()
     return EmulatedSession(sc, pace=options.get("pace", "realtime"),
                            duration_s=options.get("duration_s"),
                            no_run=bool(options.get("no_run", False)), bitfile=bitfile,

@@ -8,7 +8,8 @@ The chain of one emulation step (emulated cycles [now, until)):
    (``orbitrig.sim.sensor``), then spaced by the iC-MQ's minimum transition distance and mapped
    to A/B/Z pin changes at cycle ``ceil(τ·clock_hz)`` (``orbitrig.sim.icmq_model``);
 3. ``orbitrig.fpga.model.CaptureModel.advance`` runs the core over the step with those pin
-   changes, the probes' ADC codes at the cycles the core samples them (``orbitrig.sim.probes``),
+   changes, the probes' and accelerometers' ADC codes at the cycles the core samples them
+   (``orbitrig.sim.probes``, ``orbitrig.sim.accelerometer``),
    the scenario's blocked output intervals (faults) and, paced in real time, the free room of
    the host-side DMA buffer as credit, so back-pressure from a slow host is exact;
 4. ground truth (the shaft's angle and centre) is sampled on its own grid.
@@ -44,6 +45,7 @@ from orbitrig.sim import icmq_model as I
 from orbitrig.sim import sensor as S
 from orbitrig.sim.errors import EmulatorError
 from orbitrig.sim.motion_window import MotionWindow, motion_at_times
+from orbitrig.sim.accelerometer import AccelerometerModel
 from orbitrig.sim.probes import ProbeBank
 from orbitrig.sim.scenario import Scenario
 
@@ -177,6 +179,7 @@ class Emulation:
         self.dt = self.window.dt
         self.probes = self.scenario.probe_models()
         self.probe_bank = ProbeBank(self.probes)
+        self.accelerometers = self.scenario.accelerometer_models()
         grid = self._grid(self.dt)
         self.runs = [
             _SensorRun(s, np.array([q, 0], np.int64), -math.inf, ex, n_sub,
@@ -292,6 +295,10 @@ class Emulation:
             def codes(cycles: IntArray, k: int = k) -> npt.NDArray[np.int16]:
                 return self.probe_bank.codes(k, cycles, self.clock, g_lo, self.dt, cols)
             out[p.channel] = codes
+        for a in self.accelerometers:
+            def acc_codes(cycles: IntArray, a: AccelerometerModel = a) -> npt.NDArray[np.int16]:
+                return a.codes(cycles, self.clock, g_lo, self.dt, *cols)
+            out[a.channel] = acc_codes
         return out
 
     def _armed_model(self) -> CaptureModel:
@@ -358,15 +365,27 @@ class Emulation:
             self.truth_dropped += old[0].size
 
     def drain_truth(self) -> dict[str, FloatArray]:
-        """Truth samples since the last call (t s, theta0 rad, x m, y m)."""
+        """Truth samples since the last call (t s, theta0 rad, x m, y m; with a defect its
+        width and depth, m)."""
         parts = list(self.truth_parts)
         self.truth_parts.clear()
         self.truth_count = 0
         if not parts:
             e = np.empty(0)
-            return {"t": e, "theta0": e, "x": e, "y": e}
-        cat = [np.concatenate([p[k] for p in parts]) for k in range(4)]
-        return dict(zip(("t", "theta0", "x", "y"), cat))
+            out = {"t": e, "theta0": e, "x": e, "y": e}
+        else:
+            cat = [np.concatenate([p[k] for p in parts]) for k in range(4)]
+            out = dict(zip(("t", "theta0", "x", "y"), cat))
+        if self.scenario.defect is not None:
+            out["defect_width_m"], out["defect_depth_m"] = self.scenario.defect_size(out["t"])
+        return out
+
+    def truth_columns(self) -> dict[str, str]:
+        """The truth's columns beside t, theta0, x, y (name → unit): the defect's size against
+        time when the scenario has a defect."""
+        if self.scenario.defect is None:
+            return {}
+        return {"defect_width_m": "m", "defect_depth_m": "m"}
 
     def edges_seen(self, channel: int) -> tuple[FloatArray, IntArray]:
         """(τ s, cycle) of every pin change fed to the core on ``channel`` (record_edges)."""
@@ -398,7 +417,9 @@ class Emulation:
         if d is not None:
             attrs.update({"defect_bearing": sc.defect_bearing().name, "defect_ring": d["ring"],
                           "defect_angle_deg": d["angle_deg"], "defect_width_m": d["width_m"],
-                          "defect_depth_m": d["depth_m"], "defect_profile": d["profile"]})
+                          "defect_depth_m": d["depth_m"], "defect_profile": d["profile"],
+                          "defect_width_growth_m_per_h": d["width_growth_m_per_h"],
+                          "defect_depth_growth_m_per_h": d["depth_growth_m_per_h"]})
             kp = sc.kinematic_params().defect if sc.motion["model"] == "kinematic" else None
             if kp is not None:
                 attrs.update({"defect_amplitude_m": kp.amplitude_m, "defect_duty": kp.duty})

@@ -116,3 +116,70 @@ class Ring:
                 "distortion_rad": [float(a) for a in self.distortion_amp],
                 "eccentricity_m": self.eccentricity_m,
                 "eccentricity_deg": math.degrees(self.eccentricity_rad)}
+
+
+@dataclass(frozen=True)
+class ToothedWheel:
+    """A toothed wheel with reference gaps (60-2, 36-2-1, …) read by one sensor.
+
+    ``teeth`` positions at ``2π/teeth``; those in ``missing`` carry no tooth. Each present
+    tooth's leading edge sits at its position plus ``lead_errors`` (rad, seeded normal draws of
+    ``tooth_error_rms_rad`` RMS), its trailing edge ``duty`` of a pitch later plus
+    ``trail_errors``. Edges are the sensor line's transitions: rising at the leading, falling at
+    the trailing edge of each tooth."""
+
+    teeth: int
+    missing: tuple[int, ...]
+    lead_errors: np.ndarray
+    trail_errors: np.ndarray
+    duty: float = 0.5
+
+    @classmethod
+    def build(cls, teeth: int, missing: tuple[int, ...] | list[int], *,
+              tooth_error_rms_rad: float = 2e-4, duty: float = 0.5, seed: int = 0
+              ) -> ToothedWheel:
+        """A wheel whose tooth errors are drawn from ``seed`` (``tooth_error_rms_rad`` RMS)."""
+        miss = tuple(sorted(int(i) for i in missing))
+        if teeth < 2 or any(not 0 <= i < teeth for i in miss) or len(set(miss)) != len(miss):
+            raise ModelError(f"toothed wheel: teeth >= 2 and distinct missing positions "
+                             f"0..{teeth - 1} required, got {teeth}, {list(miss)}")
+        if not 0.1 <= duty <= 0.9 or tooth_error_rms_rad < 0:
+            raise ModelError("toothed wheel: duty 0.1..0.9 and tooth_error_rms_rad >= 0")
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x544F4F54])   # "TOOT"
+        lead = rng.standard_normal(teeth) * tooth_error_rms_rad
+        trail = rng.standard_normal(teeth) * tooth_error_rms_rad
+        gone = np.isin(np.arange(teeth), miss)
+        lead[gone] = trail[gone] = 0.0
+        return cls(int(teeth), miss, lead, trail, float(duty))
+
+    def edge_angles(self, edge_mode: str = "falling") -> tuple[np.ndarray, np.ndarray]:
+        """Angles (rad, in one revolution, increasing) of the edges and the line's level
+        after each (1 rising, 0 falling) for ``edge_mode`` rising, falling or both."""
+        pitch = 2 * np.pi / self.teeth
+        present = np.setdiff1d(np.arange(self.teeth), np.asarray(self.missing, np.int64))
+        rise = present * pitch + self.lead_errors[present]
+        fall = (present + self.duty) * pitch + self.trail_errors[present]
+        if edge_mode == "rising":
+            return rise, np.ones(rise.size, np.uint8)
+        if edge_mode == "falling":
+            return fall, np.zeros(fall.size, np.uint8)
+        if edge_mode != "both":
+            raise ModelError(f"edge_mode '{edge_mode}': use rising, falling or both")
+        ang = np.column_stack((rise, fall)).reshape(-1)
+        return ang, np.tile(np.array([1, 0], np.uint8), present.size)
+
+    def edge_times(self, t: np.ndarray, theta: np.ndarray, edge_mode: str = "falling"
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Edge times (s) and levels for a shaft turning by ``theta`` (rad, increasing) at
+        the times ``t`` (s; the motion is interpolated linearly between them: sample it
+        finely)."""
+        th = np.asarray(theta, np.float64)
+        if th.size < 2 or np.any(np.diff(th) <= 0):
+            raise ModelError("toothed wheel: theta must increase (the shaft turns one way)")
+        ang, lvl = self.edge_angles(edge_mode)
+        r0, r1 = int(th[0] // (2 * np.pi)), int(th[-1] // (2 * np.pi)) + 1
+        revs = np.arange(r0, r1 + 1)
+        allang = (revs[:, None] * 2 * np.pi + ang[None, :]).reshape(-1)
+        levels = np.tile(lvl, revs.size)
+        inside = (allang >= th[0]) & (allang <= th[-1])
+        return np.interp(allang[inside], th, np.asarray(t, np.float64)), levels[inside]

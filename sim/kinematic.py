@@ -19,7 +19,9 @@ to the shaft at ring angle β points along ``β − θ0`` (the convention of Eq.
   shape): ``order`` pulses per revolution (``orbitrig.fpga.rig.Bearing.fault_order(ring)`` ×
   (1 − slip)), each lasting the ``duty`` fraction of the element spacing with smooth (C¹) entry
   and exit ramps, in the defect direction (fixed, or turning with the shaft for a defect on the
-  rotating ring). Amplitude and duty come from the defect size by :func:`defect_pulse`.
+  rotating ring). Amplitude and duty come from the defect size by :func:`defect_pulse`; a
+  growing defect (:class:`DefectGrowth`) changes them sample by sample as its size grows
+  linearly from the run's start, its ramps in proportion to the duty.
 """
 
 from __future__ import annotations
@@ -57,14 +59,62 @@ def defect_pulse(bearing: Bearing, ring: str, width_m: float, depth_m: float,
     ``N·w / (2π·r_race)``."""
     if width_m <= 0 or depth_m <= 0:
         raise ModelError("defect: width_m and depth_m must be > 0")
+    r, per_width = pulse_geometry(bearing, ring)
+    amp, duty = _pulse_of_size(width_m, depth_m, r, per_width, load_share)
+    return float(amp), float(duty)
+
+
+def pulse_geometry(bearing: Bearing, ring: str) -> tuple[float, float]:
+    """(element radius m, duty per metre of defect width) of a defect on ``ring``: what
+    :func:`defect_pulse` needs of the bearing."""
     r = 0.5 * bearing.element_diameter_m
-    half = min(0.5 * width_m, r)
-    drop = min(depth_m, r - math.sqrt(r * r - half * half))
     cos_a = math.cos(math.radians(bearing.contact_angle_deg))
     sign = -1.0 if ring == "inner" else 1.0
     r_race = 0.5 * (bearing.pitch_diameter_m + sign * bearing.element_diameter_m * cos_a)
-    duty = bearing.n_elements * width_m / (2 * math.pi * r_race)
-    return load_share * drop, float(min(max(duty, 0.01), 0.9))
+    return r, bearing.n_elements / (2 * math.pi * r_race)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _pulse_of_size(width_m, depth_m, r, per_width, load_share):
+    """(amplitude m, duty) of a defect's pulse from its size (:func:`defect_pulse`)."""
+    half = min(0.5 * width_m, r)
+    drop = min(depth_m, r - math.sqrt(r * r - half * half))
+    return load_share * drop, min(max(per_width * width_m, 0.01), 0.9)
+
+
+@dataclass(frozen=True)
+class DefectGrowth:
+    """A defect growing linearly from the run's start: width ``width_m + width_rate·t`` and
+    depth ``depth_m + depth_rate·t`` (m, rates in m/s); the pulse follows its size through
+    :func:`defect_pulse` (``element_radius_m``, ``duty_per_width``, ``load_share``), scaled by
+    ``amplitude_scale`` and ``duty_scale`` (1 unless ``[motion] defect_amplitude_m`` or
+    ``defect_duty`` set the pulse at the start)."""
+
+    width_m: float
+    depth_m: float
+    width_rate: float
+    depth_rate: float
+    element_radius_m: float
+    duty_per_width: float
+    load_share: float
+    amplitude_scale: float = 1.0
+    duty_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.width_rate < 0 or self.depth_rate < 0:
+            raise ModelError("defect growth: the rates must be >= 0 (a defect does not heal)")
+
+    def size(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Width and depth (m) at times ``t`` (s since the run's start)."""
+        t = np.asarray(t, dtype=np.float64)
+        return self.width_m + self.width_rate * t, self.depth_m + self.depth_rate * t
+
+    def pulse(self, t: float) -> tuple[float, float]:
+        """(amplitude m, duty) of the pulse at time ``t`` (s)."""
+        w, d = self.width_m + self.width_rate * t, self.depth_m + self.depth_rate * t
+        amp, duty = _pulse_of_size(w, d, self.element_radius_m, self.duty_per_width,
+                                   self.load_share)
+        return float(amp * self.amplitude_scale), float(min(duty * self.duty_scale, 0.9))
 
 
 @dataclass(frozen=True)
@@ -80,6 +130,7 @@ class DefectTrain:
     angle_rad: float
     rotating: bool = False
     phase: float = 0.0     # fraction of a period at θ0 = 0
+    growth: DefectGrowth | None = None   # amplitude, duty and ramps follow the defect's size
 
     def __post_init__(self) -> None:
         if not self.order > 0 or self.amplitude_m < 0:
@@ -330,10 +381,15 @@ class KinematicMotion:
         else:
             px = pvx = py = pvy = np.zeros(n)
         d = p.defect
-        dpar = np.zeros(9)
-        if d is not None and d.amplitude_m > 0:
-            dpar[:] = (1.0, d.order, d.amplitude_m, d.duty, d.entry, d.exit, d.angle_rad,
-                       1.0 if d.rotating else 0.0, d.phase)
+        dpar = np.zeros(18)
+        if d is not None and (d.amplitude_m > 0 or d.growth is not None):
+            dpar[:9] = (1.0, d.order, d.amplitude_m, d.duty, d.entry, d.exit, d.angle_rad,
+                        1.0 if d.rotating else 0.0, d.phase)
+            g = d.growth
+            if g is not None:
+                dpar[9:] = (1.0, g.width_m, g.width_rate, g.depth_m, g.depth_rate,
+                            g.element_radius_m, g.duty_per_width, g.load_share * g.amplitude_scale,
+                            g.duty_scale)
         f, ph, a, wref = self._fluct
         geo = np.array([p.offset_x_m, p.offset_y_m, p.runout_m, p.runout_rad,
                         p.ellipse_major_m, p.ellipse_minor_m, p.ellipse_rad, p.ellipse_order,
@@ -445,6 +501,13 @@ def _kinematic(k0, n, dt, kt, kw, kc, ff, fph, famp, ftc, fts, geo, dp, px, pvx,
             dY += du * seg + dv * ceg
         if dp[0] != 0.0:
             order, amp, duty, e1, e2, dang = dp[1], dp[2], dp[3], dp[4], dp[5], dp[6]
+            if dp[9] != 0.0:
+                # a growing defect: the pulse of its size now, the ramps in proportion
+                amp, duty = _pulse_of_size(dp[10] + dp[11] * t, dp[12] + dp[13] * t, dp[14],
+                                           dp[15], dp[16])
+                duty = min(duty * dp[17], 0.9)
+                e1 = e1 * duty / dp[3]
+                e2 = e2 * duty / dp[3]
             sph = order * a / (2 * math.pi) + dp[8]
             sph -= math.floor(sph)
             lev = 0.0

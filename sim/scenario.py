@@ -7,14 +7,16 @@ keys in the rig's own sections and these extra sections (reference:
 * ``[run]``: duration_s, speed_rpm or speed_profile = [[t_s, rpm], …], speed_fluctuation,
   fluctuation_band_hz, seed, truth_rate_hz;
 * ``[motion]``: model = "kinematic" | "beam", and the kinematic motion's parameters;
-* ``[defect]``: bearing, ring, angle_deg, width_m, depth_m, profile (absent: healthy);
+* ``[defect]``: bearing, ring, angle_deg, width_m, depth_m, profile, width_growth_m_per_h,
+  depth_growth_m_per_h (absent: healthy);
 * ``[faults]``: injected hardware faults (``orbitrig.sim.faults``);
 * ``[physics]``: the beam model's parameters (validated by ``orbitrig.sim.physics``).
 
 Extra keys of the rig sections: ``[encoder]`` signature_rms_rad, seed, distortion_rad,
 eccentricity_m, eccentricity_deg; ``[[sensor]]`` the interpolator and sin/cos error keys;
-``[[probe]]`` the probe signal keys; ``[capture]`` fpga_fifo_depth. Unknown or mistyped keys are
-errors that name the file, the section and the key.
+``[[probe]]`` the probe signal keys; ``[[accelerometer]]`` resonance_hz, resonance_q, shock_g,
+noise_g, housing_gain (``orbitrig.sim.accelerometer``); ``[capture]`` fpga_fifo_depth. Unknown
+or mistyped keys are errors that name the file, the section and the key.
 
 Seeds: ``[encoder] seed`` fixes the hardware (the ring's signature, each sensor's sin/cos errors
 when not given, the shaft's surface pattern under the probes), so one ring keeps its signature
@@ -39,6 +41,7 @@ from orbitrig.fpga.rig import Bearing, Rig
 from orbitrig.sim import encoder as E
 from orbitrig.sim import icmq_model as I
 from orbitrig.sim import kinematic as KM
+from orbitrig.sim import accelerometer as A
 from orbitrig.sim import probes as P
 from orbitrig.sim.errors import ModelError, ScenarioError
 from orbitrig.sim.faults import FaultSet, parse_faults
@@ -67,6 +70,7 @@ MOTION_KEYS: dict[str, tuple[str, Any]] = {
 DEFECT_KEYS: dict[str, tuple[str, Any]] = {
     "bearing": (_S, None), "ring": (_S, "inner"), "angle_deg": (_F, 90.0),
     "width_m": (_F, _REQ), "depth_m": (_F, _REQ), "profile": (_S, "rectangular"),
+    "width_growth_m_per_h": (_F, 0.0), "depth_growth_m_per_h": (_F, 0.0),
 }
 ENCODER_KEYS: dict[str, tuple[str, Any]] = {
     "signature_rms_rad": (_F, E.DEFAULT_SIGNATURE_RMS_RAD), "seed": (_I, 0),
@@ -86,6 +90,11 @@ PROBE_KEYS: dict[str, tuple[str, Any]] = {
     "resonance_hz": (_F, P.DEFAULT_RESONANCE_HZ), "resonance_q": (_F, P.DEFAULT_RESONANCE_Q),
     "resonance_rms_m": (_F, P.DEFAULT_RESONANCE_RMS_M),
 }
+ACCELEROMETER_KEYS: dict[str, tuple[str, Any]] = {
+    "resonance_hz": (_F, A.DEFAULT_RESONANCE_HZ), "resonance_q": (_F, A.DEFAULT_RESONANCE_Q),
+    "shock_g": (_F, A.DEFAULT_SHOCK_G), "noise_g": (_F, A.DEFAULT_NOISE_G),
+    "housing_gain": (_F, A.DEFAULT_HOUSING_GAIN),
+}
 CAPTURE_KEYS: dict[str, tuple[str, Any]] = {"fpga_fifo_depth": (_I, 1024)}
 
 #: RMS of the seeded sin/cos imperfections of a sensor that does not give them (assumption)
@@ -93,7 +102,7 @@ SINCOS_ERROR_RMS = {"offset_sin": 0.003, "offset_cos": 0.003, "gain_mismatch": 0
                     "phase_mismatch_deg": 0.2}
 
 _RIG_EXTRA = {"encoder": ENCODER_KEYS, "sensor": SENSOR_KEYS, "probe": PROBE_KEYS,
-              "capture": CAPTURE_KEYS}
+              "accelerometer": ACCELEROMETER_KEYS, "capture": CAPTURE_KEYS}
 _SECTIONS = {"run": RUN_KEYS, "motion": MOTION_KEYS, "defect": DEFECT_KEYS}
 
 
@@ -162,6 +171,7 @@ class Scenario:
     capture: dict[str, Any]
     source: str = "<scenario>"
     raw_defect: dict[str, Any] | None = field(default=None, repr=False)
+    accelerometers: list[dict[str, Any]] = field(default_factory=list)
 
     # -- loading ---------------------------------------------------------------------------
     @classmethod
@@ -204,12 +214,16 @@ class Scenario:
         prest = ex.get("probe", [{}] * len(rig.probes))
         prbs = [_check(r, PROBE_KEYS, f"{src}: [[probe]] '{p.name}'")
                 for p, r in zip(rig.probes, prest)]
+        arest = ex.get("accelerometer", [{}] * len(rig.accelerometers))
+        accs = [_check(r, ACCELEROMETER_KEYS, f"{src}: [[accelerometer]] '{a.name}'")
+                for a, r in zip(rig.accelerometers, arest)]
         physics = ex.get("physics")
         if physics is not None and not isinstance(physics, dict):
             raise ScenarioError(f"{src}: [physics] must be a table")
         sc = cls(rig, secs["run"], secs["motion"], defect,
                  parse_faults(ex.get("faults"), src, rig),
-                 physics, enc, sens, prbs, cap, src, raw_defect=ex.get("defect"))
+                 physics, enc, sens, prbs, cap, src, raw_defect=ex.get("defect"),
+                 accelerometers=accs)
         sc.validate()
         return sc
 
@@ -242,6 +256,13 @@ class Scenario:
                                     f"{', '.join(KM.PROFILES)}, got {d['profile']!r}")
             if not d["width_m"] > 0 or not d["depth_m"] > 0:
                 raise ScenarioError(f"{s}: [defect].width_m and depth_m must be > 0")
+            if d["width_growth_m_per_h"] < 0 or d["depth_growth_m_per_h"] < 0:
+                raise ScenarioError(f"{s}: [defect].width_growth_m_per_h and "
+                                    "depth_growth_m_per_h must be >= 0 (a defect does not heal)")
+            if self.growing and mo["model"] != "kinematic":
+                raise ScenarioError(f"{s}: [defect].width_growth_m_per_h/depth_growth_m_per_h "
+                                    "need [motion].model = \"kinematic\" (the beam model's "
+                                    "defect keeps its size)")
             self.defect_bearing()
         if self.capture["fpga_fifo_depth"] < 16:
             raise ScenarioError(f"{s}: [capture].fpga_fifo_depth must be >= 16")
@@ -263,7 +284,8 @@ class Scenario:
                     raise ScenarioError(f"{s}: {what}: {exc}") from None
         parts: tuple[tuple[str, Callable[[], object]], ...] = (
             ("[encoder]", self.ring), ("[[sensor]]", self.angle_sensors),
-            ("[[probe]]", self.probe_models))
+            ("[[probe]]", self.probe_models),
+            ("[[accelerometer]]", self.accelerometer_models))
         for what, build_part in parts:
             try:
                 build_part()
@@ -291,6 +313,10 @@ class Scenario:
     def ring(self) -> E.Ring:
         """The encoder ring."""
         e, x = self.rig.encoder, self.encoder
+        if e.toothed:
+            raise ScenarioError(f"{self.source}: [encoder] teeth: the emulated board reads a "
+                                "multipole ring; a toothed wheel's edge times come from "
+                                "orbitrig.sim.encoder.ToothedWheel")
         return E.Ring.build(e.pole_pairs, e.radius_m, signature_rms_rad=x["signature_rms_rad"],
                             distortion_rad=x["distortion_rad"], eccentricity_m=x["eccentricity_m"],
                             eccentricity_deg=x["eccentricity_deg"], seed=x["seed"])
@@ -340,6 +366,26 @@ class Scenario:
                 raise ModelError(f"'{p.name}': {exc}") from None
         return out
 
+    def accelerometer_models(self) -> list[A.AccelerometerModel]:
+        """The accelerometers: the defect's shocks at its true fault order (none when healthy),
+        load-zone modulated when the defect is on the rotating ring."""
+        true_order, _, _ = self.fault_orders()
+        rotating, defect_rad = False, 0.0
+        if self.defect is not None:
+            rotating = self.defect["ring"] == self.defect_bearing().rotating_ring
+            defect_rad = math.radians(self.defect["angle_deg"])
+        out = []
+        for k, (a, ex) in enumerate(zip(self.rig.accelerometers, self.accelerometers)):
+            try:
+                out.append(A.AccelerometerModel(
+                    a.name, a.axis_rad, a.channel, a.g_per_code, true_order, rotating,
+                    defect_rad, ex["resonance_hz"], ex["resonance_q"], ex["shock_g"],
+                    ex["noise_g"], self._stream_seed("accelerometer", k),
+                    ex["housing_gain"]))
+            except ModelError as exc:
+                raise ModelError(f"'{a.name}': {exc}") from None
+        return out
+
     def defect_bearing(self) -> Bearing:
         """The bearing named by ``[defect].bearing`` (default: the rig's test bearing)."""
         name = self.defect["bearing"] if self.defect else None
@@ -355,6 +401,22 @@ class Scenario:
         known = ", ".join(b.name for b in self.rig.bearings) or "none"
         raise ScenarioError(f"{self.source}: [defect].bearing = '{name}' is not a [[bearing]] "
                             f"of the rig (known: {known})")
+
+    @property
+    def growing(self) -> bool:
+        """True when the scenario's defect grows during the run."""
+        d = self.defect
+        return d is not None and (d["width_growth_m_per_h"] > 0 or d["depth_growth_m_per_h"] > 0)
+
+    def defect_size(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The defect's width and depth (m) at times ``t`` (s since the run's start): linear
+        growth at ``[defect] width_growth_m_per_h`` and ``depth_growth_m_per_h``."""
+        d = self.defect
+        if d is None:
+            raise ScenarioError(f"{self.source}: no [defect]")
+        t = np.asarray(t, dtype=np.float64)
+        return (d["width_m"] + d["width_growth_m_per_h"] / 3600.0 * t,
+                d["depth_m"] + d["depth_growth_m_per_h"] / 3600.0 * t)
 
     def fault_orders(self) -> tuple[float | None, float | None, float | None]:
         """(true fault order, nominal fault order, true cage order) of the defect: the
@@ -399,9 +461,19 @@ class Scenario:
             slow = min(0.6 * duty, duty - edge)
             entry, exit_ = {"rectangular": (edge, edge), "smooth_entry": (slow, edge),
                             "smooth_exit": (edge, slow)}[d["profile"]]
+            growth = None
+            if self.growing:
+                amp0, duty0 = KM.defect_pulse(b, d["ring"], d["width_m"], d["depth_m"],
+                                              mo["load_share"])
+                r, per_width = KM.pulse_geometry(b, d["ring"])
+                growth = KM.DefectGrowth(
+                    d["width_m"], d["depth_m"], d["width_growth_m_per_h"] / 3600.0,
+                    d["depth_growth_m_per_h"] / 3600.0, r, per_width, mo["load_share"],
+                    amplitude_scale=amp / amp0 if amp0 > 0 else 1.0, duty_scale=duty / duty0)
             defect = KM.DefectTrain(nominal * (1 - mo["slip"]), amp, duty, entry, exit_,
                                     math.radians(d["angle_deg"]),
-                                    rotating=d["ring"] == b.rotating_ring, phase=mo["defect_phase"])
+                                    rotating=d["ring"] == b.rotating_ring, phase=mo["defect_phase"],
+                                    growth=growth)
         t, w = self.speed_profile()
         return KM.KinematicParams(
             speed_t_s=t, speed_rad_s=w, speed_fluctuation=run["speed_fluctuation"],

@@ -10,6 +10,10 @@ examples and the docs' scripts), by parsing them, not by running them:
 * every network listener is bound to the loopback interface: a Dask ``LocalCluster`` gets
   ``host=`` a loopback address, a socket ``bind`` a loopback address, and no wildcard address
   (``0.0.0.0``, ``::``, ``""`` as a host) appears.
+
+One listener is allowed elsewhere, by the operator's choice: the browser view binds where
+``orbitrig view --host`` says, and a non-loopback ``--host`` always comes with a token (its own
+tests check the refusal of requests without it).
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ["fpga", "sim", "host", "calibration", "analysis", "bench", "examples", "docs"]
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
+#: files whose listener binds an operator-chosen address (token-protected), with why
+OPERATOR_BIND = {"host/view/server.py": "orbitrig view --host, which requires a token"}
 
 UNSAFE_MODULES = {"pickle", "cPickle", "_pickle", "dill", "cloudpickle", "jsonpickle",
                   "shelve", "marshal"}
@@ -107,7 +113,16 @@ def test_the_scan_covers_the_shipped_code():
 
 @pytest.mark.parametrize("path", _files(), ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_nothing_is_unpickled_evaluated_or_served_beyond_loopback(path):
-    assert _problems(path) == []
+    problems = _problems(path)
+    if path.relative_to(ROOT).as_posix() in OPERATOR_BIND:
+        problems = [p for p in problems if "bind()" not in p and "wildcard" not in p]
+    assert problems == []
+
+
+def test_the_operator_chosen_listener_still_binds():
+    # the exemption above stays tied to a file that really binds a socket
+    for rel in OPERATOR_BIND:
+        assert any("bind()" in p for p in _problems(ROOT / rel)), rel
 
 
 @pytest.mark.parametrize("source, found", [

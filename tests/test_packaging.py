@@ -59,7 +59,8 @@ def test_the_wheel_holds_every_package_and_its_data(wheel: Path) -> None:
             assert f"orbitrig/{rel}" in names, f"{rel} is not in the wheel"
     for data in ("orbitrig/py.typed", "orbitrig/fpga/SPEC.md",
                  "orbitrig/fpga/vectors/worked_example.json",
-                 "orbitrig/fpga/hdl/orbitrig_capture_core.vhd", "orbitrig/host/data/drive.dbc"):
+                 "orbitrig/fpga/hdl/orbitrig_capture_core.vhd", "orbitrig/host/data/drive.dbc",
+                 "orbitrig/host/data/cia402-drive.eds"):
         assert data in names, f"{data} is not in the wheel"
 
 

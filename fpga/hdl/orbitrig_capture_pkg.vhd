@@ -36,6 +36,16 @@ package orbitrig_capture_pkg is
     -- the port never has a null range (LabVIEW cannot map an empty vector).
     function ai_width(n_analog : natural) return positive;
 
+    -- Counting the 1 bits of a vector (up to 32 bits) in two steps, so that a register can sit
+    -- between them: the count of each 4-bit group (one LUT per bit), then the sum of the
+    -- groups' counts (a balanced tree of small adders).
+    constant COUNT_SUM_BITS : natural := 6;
+    subtype group_count_t is unsigned(2 downto 0);
+    type group_counts_t is array (natural range <>) of group_count_t;
+    function n_groups(bits : positive) return positive;
+    function group_counts(v : std_logic_vector) return group_counts_t;
+    function sum_counts(c : group_counts_t) return unsigned;
+
     function header_word(n_digital, n_analog, clock_hz : natural) return word_t;
     function heartbeat_word(t : unsigned(TIMESTAMP_BITS - 1 downto 0)) return word_t;
     function overflow_word(count : unsigned(COUNT_BITS - 1 downto 0);
@@ -64,6 +74,45 @@ package body orbitrig_capture_pkg is
             return 1;
         end if;
         return 16 * n_analog;
+    end function;
+
+    function n_groups(bits : positive) return positive is
+    begin
+        return (bits + 3) / 4;
+    end function;
+
+    function group_counts(v : std_logic_vector) return group_counts_t is
+        type count_table_t is array (0 to 15) of natural range 0 to 4;
+        constant NIBBLE_COUNT : count_table_t := (0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4);
+        constant N : positive := n_groups(v'length);
+        variable padded : std_logic_vector(4 * N - 1 downto 0) := (others => '0');
+        variable out_c  : group_counts_t(0 to N - 1);
+    begin
+        padded(v'length - 1 downto 0) := v;
+        for g in 0 to N - 1 loop
+            out_c(g) := to_unsigned(NIBBLE_COUNT(to_integer(unsigned(padded(4 * g + 3 downto 4 * g)))),
+                                    3);
+        end loop;
+        return out_c;
+    end function;
+
+    function sum_counts(c : group_counts_t) return unsigned is
+        constant N : positive := c'length;
+        type sum_array_t is array (0 to N - 1) of unsigned(COUNT_SUM_BITS - 1 downto 0);
+        variable sums : sum_array_t;
+    begin
+        for g in 0 to N - 1 loop
+            sums(g) := resize(c(c'low + g), COUNT_SUM_BITS);
+        end loop;
+        -- pairwise, 1, 2 then 4 groups apart: sums(0) ends with the total of up to 8 groups
+        for level in 0 to 2 loop
+            for i in 0 to N - 1 loop
+                if i mod (2 ** (level + 1)) = 0 and i + 2 ** level < N then
+                    sums(i) := sums(i) + sums(i + 2 ** level);
+                end if;
+            end loop;
+        end loop;
+        return sums(0);
     end function;
 
     function header_word(n_digital, n_analog, clock_hz : natural) return word_t is

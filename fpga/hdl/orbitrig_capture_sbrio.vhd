@@ -5,7 +5,8 @@
 -- and the 80 MHz capture clock; these are fpga.model.CoreConfig's defaults, so the host sees the
 -- same NumDigital / NumAnalog / FifoDepth / ClockHz as with the emulator. To build another
 -- configuration, copy this file and change the four constants below. Port meanings are those of
--- orbitrig_capture_core (fpga/SPEC.md section 8); docs/fpga-integration.md shows the wiring.
+-- orbitrig_capture_core (fpga/SPEC.md section 8); docs/how-to/integrate-the-fpga-core.md shows
+-- the wiring.
 
 library ieee;
 use ieee.std_logic_1164.all;

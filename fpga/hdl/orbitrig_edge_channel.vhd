@@ -8,6 +8,10 @@
 -- (t_prev2_40 = T(t-2) at the change of y), which compensates the latency of the synchroniser
 -- and the filter exactly.
 --
+-- The stability counter is kept one step ahead: cnt_inc holds min(cnt + 1, 65535) for the
+-- count of the previous cycle, so cnt(t) is either 1 (the level changed) or cnt_inc, and the
+-- comparison with G reads a register, not the output of an incrementer.
+--
 -- The event of cycle t (ev_valid, ev_word) is combinational: the arbiter takes it into the
 -- channel's pending register at the same edge.
 
@@ -33,7 +37,8 @@ entity orbitrig_edge_channel is
         fall_enable   : in  std_logic;  -- EdgeMode bit 2k+1
         t_prev2_40    : in  std_logic_vector(EVENT_TS_BITS - 1 downto 0);  -- T(t-2) mod 2^40
         ev_valid      : out std_logic;
-        ev_word       : out word_t
+        ev_word       : out word_t;
+        ev_t40_q      : out std_logic_vector(EVENT_TS_BITS - 1 downto 0)  -- t40 of ev_word, a cycle later
     );
 end entity;
 
@@ -44,11 +49,12 @@ architecture rtl of orbitrig_edge_channel is
     signal sync1, sync2 : std_logic := '0';
     signal level_d      : std_logic := '0';               -- y(t-1)
     signal level_f      : std_logic := '0';               -- accepted level F
-    signal stable_cnt   : unsigned(15 downto 0) := CNT_MAX;  -- cycles the level has been stable
+    signal cnt_inc      : unsigned(15 downto 0) := CNT_MAX;  -- min(cnt(t-1) + 1, 65535)
     signal change_t40   : std_logic_vector(EVENT_TS_BITS - 1 downto 0) := (others => '0');
     signal seq          : unsigned(14 downto 0) := (others => '0');
 
-    signal cnt_next     : unsigned(15 downto 0);
+    signal changed      : std_logic;  -- y(t) /= y(t-1): cnt(t) = 1
+    signal stable_g     : std_logic;  -- cnt(t) >= G
     signal tc_next      : std_logic_vector(EVENT_TS_BITS - 1 downto 0);
     signal accept       : std_logic;
     signal selected     : std_logic;
@@ -61,18 +67,19 @@ architecture rtl of orbitrig_edge_channel is
 begin
 
     -- y(t) = sync2, y(t-1) = level_d
-    cnt_next <= to_unsigned(1, 16) when sync2 /= level_d else
-                stable_cnt when stable_cnt = CNT_MAX else
-                stable_cnt + 1;
+    changed <= sync2 xor level_d;
     tc_next <= t_prev2_40 when sync2 /= level_d else change_t40;
 
-    -- cnt_next >= 1 always, so comparing with G directly also makes G = 0 act as 1
-    accept <= '1' when sync2 /= level_f and cnt_next >= unsigned(glitch_ticks) else '0';
+    -- cnt(t) >= 1 always, so comparing with G directly also makes G = 0 act as 1
+    stable_g <= '1' when unsigned(glitch_ticks) <= 1 else '0' when changed = '1' else
+                '1' when cnt_inc >= unsigned(glitch_ticks) else '0';
+    accept <= '1' when sync2 /= level_f and stable_g = '1' else '0';
     selected <= enable and rise_enable when sync2 = '1' else enable and fall_enable;
     event_now <= accept and selected and armed and not start;
 
     ev_valid <= event_now;
     ev_word <= edge_word(CHANNEL, sync2, seq, tc_next);
+    ev_t40_q <= change_t40;
 
     synchroniser : process (clk, reset)
     begin
@@ -91,16 +98,21 @@ begin
     begin
         if reset = '1' then
             level_f <= '0';
-            stable_cnt <= CNT_MAX;
+            cnt_inc <= CNT_MAX;
             seq <= (others => '0');
         elsif rising_edge(clk) then
             if start = '1' then
-                -- arming: the level the pin already has is not an edge
+                -- arming: the level the pin already has is not an edge (cnt = 65535)
                 level_f <= sync2;
-                stable_cnt <= CNT_MAX;
+                cnt_inc <= CNT_MAX;
                 seq <= (others => '0');
             else
-                stable_cnt <= cnt_next;
+                -- min(cnt(t) + 1, 65535): 2 after a change, else one step further
+                if changed = '1' then
+                    cnt_inc <= to_unsigned(2, 16);
+                elsif cnt_inc /= CNT_MAX then
+                    cnt_inc <= cnt_inc + 1;
+                end if;
                 if accept = '1' then
                     level_f <= sync2;
                 end if;

@@ -1,6 +1,7 @@
 """The ``orbitrig`` command line: a thin layer over the Python API (:mod:`orbitrig`).
 
-Each built-in subcommand is a module of this package defining ``register(subparsers)``;
+Each built-in subcommand is a module of this package defining ``register(subparsers)`` (of
+the command's name; ``import`` is ``import_cmd``);
 packages that ``host`` must not import (``sim``) add theirs through the ``orbitrig.commands``
 entry-point group. Only the subcommand being run is imported (with what it needs): the others
 appear in the parser as their one-line help, so ``orbitrig --help`` and ``orbitrig COMMAND
@@ -25,10 +26,18 @@ COMMANDS = {
     "demo": "run the whole chain on the built-in emulator",
     "diagnose": "bearing-fault indicators from a recording",
     "drive": "rig drive over CAN: status, set-speed, stop, reset",
+    "export": "write a recording as TDMS or MAT for other programs",
+    "import": "make a recording from a CSV, TDMS or MAT file of another program",
     "info": "summarise a recording",
     "orbit": "reconstruct the shaft orbit from the angle sensors",
     "sensor": "configure and check an angle sensor's iC-MQ (serial bridge)",
+    "view": "watch a recording live in the browser (also one being written)",
+    "trend": "indicator trends over a long run, window by window (also while it records)",
 }
+
+
+#: subcommands whose module has another name (``import`` is a Python keyword)
+_MODULES = {"import": "import_cmd"}
 
 
 def _version() -> str:
@@ -47,7 +56,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in sorted(COMMANDS):
         if command is None or command == name:
-            importlib.import_module(f"{__name__}.{name}").register(sub)
+            importlib.import_module(f"{__name__}.{_MODULES.get(name, name)}").register(sub)
         else:
             sub.add_parser(name, help=COMMANDS[name])
     for ep in entry_points(group="orbitrig.commands"):

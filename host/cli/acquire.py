@@ -4,7 +4,9 @@
     orbitrig acquire --rig R.toml [--resource RIO0] -o REC.h5 --duration SECONDS (hardware)
 
 The live status shows elapsed/remaining time, words/s, edges/s and speed per sensor, the host
-DMA buffer fill, overflow and invalid-word counts, with warnings as they happen. Ctrl-C stops
+DMA buffer fill, overflow and invalid-word counts, with warnings as they happen. ``--view`` also
+starts ``orbitrig view`` on the recording in a separate process (the page's URL is printed) and
+keeps it serving after the recording ends, until Ctrl-C. Ctrl-C stops
 cleanly (the file is completed and closed, exit 0). A fatal error is recorded in the file, the
 file is closed, and the command exits with status 2.
 """
@@ -12,6 +14,9 @@ file is closed, and the command exits with status 2.
 from __future__ import annotations
 
 import argparse
+import signal
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -90,6 +95,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-f", "--force", action="store_true", help="overwrite an existing recording")
     p.add_argument("-q", "--quiet", action="store_true", help="no live status")
     p.add_argument("--json", action="store_true", help="print one JSON object of the summary")
+    p.add_argument("--view", action="store_true",
+                   help="watch the recording live in the browser (orbitrig view, in its own "
+                        "process; it keeps serving after the end until Ctrl-C)")
+    p.add_argument("--view-port", type=int, default=0, metavar="N",
+                   help="with --view: the viewer's port (default: a free one, printed)")
+    p.add_argument("--view-no-browser", action="store_true",
+                   help="with --view: print the viewer's URL but do not open a browser")
     _devices.add_arguments(p)       # rig drive (--speed …) and the sensors' iC-MQ read-back
     p.set_defaults(func=run)
 
@@ -128,15 +140,83 @@ def run(args: argparse.Namespace) -> int:
     if args.pace:
         options["pace"] = args.pace
     hooks = _devices.hooks(args, emulated=bool(args.scenario))
-    summary = record(resource, args.output, rig=rig, bitfile=args.bitfile, hooks=hooks,
-                     resource_options=options, duration_s=duration, quiet=args.quiet or args.json,
-                     overwrite=args.force, note=args.note,
-                     compression=None if args.compression == "none" else args.compression)
-    if args.json:
-        emit_json(summary.to_dict())
-    else:
-        _print(summary)
+    extra = {}
+    viewer = None
+    if args.view:
+        from orbitrig.host.status import QuietStatus, StatusDisplay
+        from orbitrig.host.view.live_file import LiveStatusFile
+
+        viewer = _Viewer(args)
+        hooks = [*hooks, viewer]
+        inner = QuietStatus() if args.quiet or args.json else StatusDisplay(resource,
+                                                                            str(args.output))
+        extra["status"] = LiveStatusFile(inner, args.output)
+    try:
+        summary = record(resource, args.output, rig=rig, bitfile=args.bitfile, hooks=hooks,
+                         resource_options=options, duration_s=duration,
+                         quiet=args.quiet or args.json, overwrite=args.force, note=args.note,
+                         compression=None if args.compression == "none" else args.compression,
+                         **extra)
+        if args.json:
+            emit_json(summary.to_dict())
+        else:
+            _print(summary)
+        if viewer is not None:
+            viewer.keep_serving()
+    finally:
+        if viewer is not None:
+            viewer.stop()
     return 0
+
+
+class _Viewer:
+    """Acquisition hook that starts ``orbitrig view`` on the recording once the file exists
+    (before arm), in its own process and session: it only reads the file, and Ctrl-C stopping
+    the recording does not stop it."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def on_start(self, writer: object, board: object) -> None:
+        a = self.args
+        cmd = [sys.executable, "-c", "import sys; from orbitrig.host.cli import main; "
+               "sys.exit(main())", "view", str(a.output), "--wait", "30",
+               "--port", str(a.view_port)]
+        if a.view_no_browser:
+            cmd.append("--no-browser")
+        self.proc = subprocess.Popen(cmd, start_new_session=True)
+
+    def on_stop(self, writer: object, board: object) -> None:
+        """Nothing: the viewer follows the file to its end."""
+
+    def keep_serving(self) -> None:
+        """Wait for the viewer (it ends on Ctrl-C here, or by itself)."""
+        if self.proc is None or self.proc.poll() is not None:
+            return
+        # on stderr: with --json the summary stays the last line of stdout
+        print("the viewer keeps serving the recording; press Ctrl-C to stop it",
+              file=sys.stderr, flush=True)
+
+        def terminated(signum: int, frame: object) -> None:
+            raise KeyboardInterrupt
+        saved = signal.signal(signal.SIGTERM, terminated)
+        try:
+            self.proc.wait()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            signal.signal(signal.SIGTERM, saved)
+
+    def stop(self) -> None:
+        """Stop the viewer process."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
 
 
 def _print(s: AcquisitionSummary) -> None:

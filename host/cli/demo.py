@@ -125,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
 
     steps.run("diagnose", "reconstruct the orbits and diagnose both runs", _diagnose_both)
     report = outdir / "report.html"
-    runs = [Run(name, results[name].diagnosis, results[name].facts) for name in recs]
+    runs = [Run(name, results[name].diagnosis, results[name].facts, results[name].envelope)
+            for name in recs]
     written = steps.run("report", "write the report and figures", diagnosis_report, report,
                         "orbitrig demo: the paper's bench, healthy and 2.8 mm defect", runs,
                         source="orbitrig emulator", png_dir=outdir)

@@ -7,6 +7,12 @@ test bearing's theoretical order, the orbit averaged at the cage period; the sem
 of its PCA ellipse, the defect direction and the spectral indicator I follow. ``--report
 OUT.html`` writes a self-contained report with the figures; ``--json`` prints one JSON object.
 Without ``--calibration`` the encoder is calibrated from the recording itself (joint method).
+
+Accelerometers get the envelope diagnosis beside it: the fast kurtogram chooses the band (or
+``--envelope-band``), the squared envelope is order-tracked on the shaft angle (encoder, tach or
+nominal speed), and inner, outer, element and cage faults of the test bearing are called from the
+harmonics that stand out (JSON keys ``bearing_faults`` and ``envelope``). A recording without
+angle sensors (imported vibration data) gets the envelope diagnosis alone.
 """
 
 from __future__ import annotations
@@ -23,13 +29,14 @@ from orbitrig.host.cli.orbit import add_calibration_args, orbit_options
 from orbitrig.host.errors import OutputError
 
 if TYPE_CHECKING:
+    from orbitrig.analysis.bearing_faults import EnvelopeResult
     from orbitrig.analysis.diagnosis import Diagnosis
     from orbitrig.host.options import DiagnosisOptions
 
 #: the options of add_diagnosis_args, by their argparse names
 DIAGNOSIS_DESTS = ("bearing", "ring", "fault_order", "search_halfwidth", "fault_method",
                    "harmonics", "samples_per_rev", "segment_revs", "probe_notch", "orbit_notch",
-                   "no_probes")
+                   "no_probes", "envelope_band", "no_envelope")
 
 
 def add_diagnosis_args(p: argparse.ArgumentParser) -> None:
@@ -58,6 +65,11 @@ def add_diagnosis_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--orbit-notch", action="append", metavar="LO:HI",
                    help="band to remove from the angle-sensor orbit, Hz (repeatable)")
     g.add_argument("--no-probes", action="store_true", help="leave the probes out")
+    g.add_argument("--envelope-band", metavar="LO:HI",
+                   help="accelerometers' demodulation band, Hz (default: the fast kurtogram's "
+                        "choice)")
+    g.add_argument("--no-envelope", action="store_true",
+                   help="leave the accelerometers' envelope diagnosis out")
 
 
 def diagnosis_options(args: argparse.Namespace) -> DiagnosisOptions:
@@ -81,6 +93,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _um(v: float) -> str:
     return f"{v * 1e6:.3f} µm"
+
+
+def print_envelope_table(results: list[EnvelopeResult]) -> None:
+    """The envelope evidence of each accelerometer and fault kind."""
+    for r in results:
+        print(f"  envelope {r.channel}: band {r.band_hz[0]:.0f}-{r.band_hz[1]:.0f} Hz, "
+              f"{60 * r.speed_hz:.1f} rpm ({r.speed_source})")
+        print(f"    {'fault':8s}{'theory':>9s}{'found':>9s}{'harmonics':>11s}{'dB':>7s}"
+              f"{'sidebands':>11s}  called")
+        for e in r.evidence:
+            sb = f"{e.sidebands}/{e.sidebands_looked}" if e.sidebands_looked else "-"
+            print(f"    {e.fault:8s}{e.theoretical:9.4f}{e.order:9.4f}{e.harmonics:>11d}"
+                  f"{e.snr_db:7.1f}{sb:>11s}  {'yes' if e.detected else 'no'}")
 
 
 def print_table(d: Diagnosis) -> None:
@@ -108,22 +133,26 @@ def run(args: argparse.Namespace) -> int:
     options = diagnosis_options(args)
     o_options = orbit_options(args)
     arrays = pipeline.read_recording(args.recording)
-    options.settings(arrays.rig)          # bad options fail before the long steps
+    if pipeline.has_edges(arrays):
+        options.settings(arrays.rig)      # bad options fail before the long steps
+    else:
+        options.bearing_of(arrays.rig)
     if args.plots and Path(args.plots).exists() and not Path(args.plots).is_dir():
         raise OutputError(f"--plots {args.plots}: is a file; give a folder")
-    if not args.json and args.calibration is None:
+    if not args.json and args.calibration is None and pipeline.has_edges(arrays):
         print("calibrating the encoder from the recording (joint method)...", file=sys.stderr)
-    run_ = pipeline.diagnose(arrays, args.calibration, options, o_options)
+    run_ = pipeline.diagnose_any(arrays, args.calibration, options, o_options)
     d, out = run_.diagnosis, run_.summary
     written = []
     if args.report:
         name = Path(arrays.path).stem
         written = [str(p) for p in diagnosis_report(
-            args.report, f"orbitrig diagnosis: {name}", [Run(name, d, run_.facts)],
+            args.report, f"orbitrig diagnosis: {name}",
+            [Run(name, d, run_.facts, run_.envelope)],
             source=str(arrays.path), png_dir=args.plots)]
     elif args.plots:
         written = [str(p) for p in save_images(args.plots, diagnosis_images(
-            Path(arrays.path).stem, d))]
+            Path(arrays.path).stem, d, run_.envelope))]
     out["written"] = written
     if args.json:
         emit_json(out)
@@ -131,8 +160,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"diagnosis of {arrays.path}")
     for k, v in run_.facts:
         print(f"  {k:12s} {v}")
-    print_table(d)
-    for n in d.notes:
+    if d is not None:
+        print_table(d)
+    print_envelope_table(run_.envelope)
+    for n in (d.notes if d is not None else []) + [x for r in run_.envelope for x in r.notes]:
         print(f"  note         {n}")
     for w in written:
         print(f"  wrote        {w}")

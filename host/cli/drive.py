@@ -1,13 +1,15 @@
 """``orbitrig drive``: the rig drive over CAN.
 
   status      the drive's state, speed, torque and fault (--watch S: keep printing for S s)
-  set-speed   command a speed in rpm (--accel rpm/s ramp; --wait: until it has settled)
+  set-speed   command a speed in rpm (--accel rpm/s ramp; --wait: until it has settled;
+              --hold S: then keep it S s under the watchdog, ramp to rest and disable)
   stop        ramp to rest (--quick: quick stop; --wait: until at rest, then disable)
   reset       clear a drive fault
 
-The bus is --interface/--channel (python-can names: virtual, socketcan can0, pcan …), or the
-[drive] section of --rig FILE. --sim starts the simulated drive on that bus inside this command,
-to try things without a drive (virtual interface). Ctrl-C stops waiting, not the drive.
+The bus is --interface/--channel (python-can names: virtual, socketcan can0, pcan …) and the
+drive's protocol --protocol (cia402: a CANopen CiA 402 drive; dbc: the project's DBC drive), or
+the [drive] section of --rig FILE. --sim starts the simulated drive on that bus inside this
+command, to try things without a drive (virtual interface). Ctrl-C stops waiting, not the drive.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         a.add_argument("--node-id", type=int,
                        help="drive node id 1..127 (default: rig file, else 1)")
         a.add_argument("--bitrate", type=int, help="bit rate, b/s (default: rig file)")
+        a.add_argument("--protocol", choices=("cia402", "dbc"),
+                       help="drive protocol (default: rig file, else cia402)")
         a.add_argument("--rig", type=Path, help="take the bus from this rig file's [drive]")
         a.add_argument("--heartbeat-timeout", type=float, metavar="S",
                        help="declare the drive lost after S s without heartbeat (default 5 "
@@ -67,6 +71,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--timeout", type=float, default=60.0, metavar="S",
                    help="give up waiting (for the settling, or without --wait for the drive "
                         "to report Running) after S s (default 60)")
+    v.add_argument("--hold", type=float, metavar="S",
+                   help="then hold the speed S s (commands refreshed under the drive's "
+                        "watchdog), ramp to rest (--accel) and disable")
     v.set_defaults(func=run_set_speed)
 
     t = actions.add_parser("stop", help="bring the shaft to rest")
@@ -100,17 +107,20 @@ def _bus(args: argparse.Namespace) -> dict[str, Any]:
             return opt
         return getattr(rig_drive, key) if rig_drive is not None else default
 
-    return {"interface": pick(args.interface, "can_interface", "virtual"),
+    return {"protocol": pick(args.protocol, "protocol", "cia402"),
+            "interface": pick(args.interface, "can_interface", "virtual"),
             "channel": pick(args.channel, "can_channel", "orbitrig-drive"),
             "node_id": pick(args.node_id, "node_id", 1),
-            "bitrate": pick(args.bitrate, "bitrate", None)}
+            "bitrate": pick(args.bitrate, "bitrate", None),
+            **({"velocity_unit_rpm": rig_drive.velocity_unit_rpm,
+                "watchdog_s": rig_drive.watchdog_s} if rig_drive is not None else {})}
 
 
 class _Session:
     """The drive (and the simulated one, with --sim) for one command."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        from orbitrig.host.drive_can import Drive, start_simulated_drive
+        from orbitrig.host.drive_select import make_drive, start_simulated
 
         self.bus = _bus(args)
         # a drive simulated in this process waits for its CPU (see orbitrig.host.drive_can)
@@ -120,10 +130,15 @@ class _Session:
             raise DriveError("--online-timeout must be > 0")
         self.sim = None
         if args.sim:
-            self.sim = start_simulated_drive(**self.bus)
+            unit = self.bus.get("velocity_unit_rpm")
+            self.sim = start_simulated(self.bus["protocol"], self.bus["interface"],
+                                       self.bus["channel"], self.bus["node_id"],
+                                       **({"velocity_unit_rpm": unit} if unit and
+                                          self.bus["protocol"] == "cia402" else {}))
         try:
-            self.drive = Drive(**self.bus, online_timeout_s=online,
-                               heartbeat_timeout_s=args.heartbeat_timeout or sim_default).open()
+            self.drive = make_drive(**self.bus, online_timeout_s=online,
+                                    heartbeat_timeout_s=args.heartbeat_timeout or sim_default
+                                    ).open()
         except BaseException:
             if self.sim is not None:
                 self.sim.close()
@@ -139,8 +154,10 @@ class _Session:
 
 
 def _line(s: DriveSample) -> str:
-    fault = f"  fault {s.fault_code} {s.fault}" if s.fault_code else ""
-    return (f"{s.state:9s} speed {s.speed_rpm:9.2f} rpm  setpoint "
+    fault = f"  fault {s.fault_code:#06x} {s.fault}" if s.fault_code and s.profile_state else \
+        (f"  fault {s.fault_code} {s.fault}" if s.fault_code else "")
+    state = f"{s.state} ({s.profile_state})" if s.profile_state else s.state
+    return (f"{state:9s} speed {s.speed_rpm:9.2f} rpm  setpoint "
             f"{s.setpoint_rad_s / RAD_S_PER_RPM:9.2f} rpm  torque {s.torque_nm:7.2f} N·m"
             f"{'  at setpoint' if s.setpoint_reached else ''}{fault}")
 
@@ -165,6 +182,8 @@ def run_status(args: argparse.Namespace) -> int:
 def run_set_speed(args: argparse.Namespace) -> int:
     if args.accel is not None and args.accel <= 0:
         raise DriveError("--accel must be > 0 rpm/s")
+    if args.hold is not None and not args.hold >= 0:
+        raise DriveError("--hold must be >= 0 s")
     with _Session(args) as d:
         target = args.rpm * RAD_S_PER_RPM
         accel = args.accel * RAD_S_PER_RPM if args.accel is not None else None
@@ -176,7 +195,21 @@ def run_set_speed(args: argparse.Namespace) -> int:
             # the drive's own status says it took the command (or the latched error is raised)
             s = d.wait_for(lambda x: x.state == "Running", timeout_s=args.timeout,
                            what="state Running after the command")
-        _report(args, d, s, target_rpm=args.rpm, settled=bool(args.wait))
+        if args.hold is None:
+            _report(args, d, s, target_rpm=args.rpm, settled=bool(args.wait))
+            return 0
+        print(f"{d.where}: {_line(s)}", flush=True)
+        end = time.monotonic() + args.hold
+        while (left := end - time.monotonic()) > 0:
+            time.sleep(min(0.5, left))
+            d.check()                    # a fault or a lost heartbeat ends the hold
+            print(f"  {_line(d.status())}", flush=True)
+        held = d.status()
+        d.stop(accel, wait=True, timeout_s=args.timeout)
+        s = d.wait_for(lambda x: x.state in ("Disabled", "Ready"), timeout_s=args.timeout,
+                       what="the power stage off after the stop")
+        _report(args, d, s, target_rpm=args.rpm, settled=bool(args.wait),
+                held_s=args.hold, held_rpm=held.speed_rpm, stopped=True)
     return 0
 
 

@@ -46,12 +46,20 @@ def _print(rec: Recording, info: dict[str, Any], list_events: bool) -> None:
     print(f"{info['path']}: orbitrig recording {info['format_version']}, {state}")
     print(f"  source    {info['source']}  (started {info['start_time']}"
           + (f", stopped: {info['stop_reason']})" if info["stop_reason"] else ")"))
+    if info.get("imported"):
+        a = rec.attrs
+        print(f"  imported  from {info['source']} ({a.get('source_format', '?')}, SHA-256 "
+              f"{str(a.get('source_sha256', '?'))[:16]}…): no raw words")
     fw = info["firmware"]
-    print(f"  firmware  id 0x{int(fw.get('firmware_id', 0)):08X} v{fw.get('version', '?')}, "
-          f"clock {info['clock_hz'] / 1e6:g} MHz, signature {fw.get('signature') or '-'}")
+    if not info.get("imported"):
+        print(f"  firmware  id 0x{int(fw.get('firmware_id', 0)):08X} v{fw.get('version', '?')}, "
+              f"clock {info['clock_hz'] / 1e6:g} MHz, signature {fw.get('signature') or '-'}")
     r = rec.rig
+    wheel = (f"{r.encoder.teeth}-tooth wheel without {list(r.encoder.missing_teeth)}"
+             if r.encoder.toothed else f"{r.encoder.pole_pairs} pole pairs")
     print(f"  rig       {rec.attrs.get('rig_source', '?')} (encoder {r.encoder.serial or '-'}, "
-          f"{r.encoder.pole_pairs} pole pairs; {len(r.sensors)} sensors, {len(r.probes)} probes)")
+          f"{wheel}; {len(r.sensors)} sensors, {len(r.probes)} probes"
+          + (f", {len(r.accelerometers)} accelerometers" if r.accelerometers else "") + ")")
     print(f"  duration  {info['duration_s']:.6f} s, {info['words']} words, "
           f"{info['invalid_words']} invalid")
     dur = info["duration_s"]
@@ -61,6 +69,9 @@ def _print(rec: Recording, info: dict[str, Any], list_events: bool) -> None:
         print(f"  edges     {s.name:8s} channel {s.channel}: {n} (mean {rpm:.2f} rpm)")
     for p in rec.rig.probes:
         print(f"  analog    {p.name:8s} channel {p.channel}: {info['analog'][p.name]}")
+    for acc in rec.rig.accelerometers:
+        print(f"  analog    {acc.name:8s} channel {acc.channel}: {info['analog'][acc.name]} "
+              "(accelerometer)")
     print(f"  overflow  {info['overflow_events']} records, {info['dropped_events']} events "
           f"dropped; {info['gaps']} gap ranges")
     ev = {k: v for k, v in info["events"].items() if k not in ("start", "stop")}

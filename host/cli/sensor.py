@@ -20,7 +20,7 @@ from orbitrig.host.cli import COMMANDS
 from orbitrig.host.cli._common import emit_json
 from orbitrig.host.errors import SensorConfigError, SensorError
 from orbitrig.host.icmq import ICMQ, Difference
-from orbitrig.host.icmq_bridge import DEFAULT_BAUD, open_bridge
+from orbitrig.host.icmq_bridge import DEFAULT_BAUD, DEFAULT_READY_TIMEOUT_S, open_bridge
 from orbitrig.host.icmq_config import SensorConfig
 
 
@@ -37,6 +37,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         a.add_argument("--timeout", type=float, default=0.25, metavar="S",
                        help="answer timeout per attempt, s (default 0.25)")
         a.add_argument("--retries", type=int, default=3, help="retries per request (default 3)")
+        a.add_argument("--ready-timeout", type=float, default=DEFAULT_READY_TIMEOUT_S,
+                       metavar="S", help="on opening, keep asking a bridge that is still "
+                       "booting (one that resets on open) for S s (default "
+                       f"{DEFAULT_READY_TIMEOUT_S:g})")
         a.add_argument("--json", action="store_true", help="print one JSON object")
 
     r = actions.add_parser("read", help="show release, fields, errors; diff against --file")
@@ -69,10 +73,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _open(args: argparse.Namespace) -> ICMQ:
-    if args.timeout <= 0 or args.retries < 0:
-        raise SensorError("--timeout must be > 0 and --retries >= 0")
+    if args.timeout <= 0 or args.retries < 0 or not args.ready_timeout >= 0:
+        raise SensorError("--timeout must be > 0, --retries >= 0 and --ready-timeout >= 0")
     return ICMQ(open_bridge(args.port, baudrate=args.baud, timeout_s=args.timeout,
-                            retries=args.retries))
+                            retries=args.retries, ready_timeout_s=args.ready_timeout))
 
 
 def _stats(chip: ICMQ) -> dict:

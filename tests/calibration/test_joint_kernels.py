@@ -42,9 +42,15 @@ def _reference_estimators(cov, phi, z, idx, ring):
         got = np.sum(np.abs(r) ** 2, axis=1)
         noise = np.real(np.einsum("nkl,nlm,nkm->n", A, cov, np.conj(A)))
         shp = np.real(np.einsum("nkl,nkl->n", A, np.conj(A)))
+        # each order weighted by the inverse square of its estimate's spread
+        wgt = 1.0 / (noise / np.maximum(shp, 1e-12) + tau2) ** 2
         full = np.zeros(ring.size)
-        full[idx] = np.maximum(got - noise, 0.0) / np.maximum(shp, 1e-12)
-        tau2 = band_pool(full, ring, COV_BAND)[idx]
+        wfull = np.zeros(ring.size)
+        full[idx] = wgt * (got - noise)
+        wfull[idx] = wgt * shp
+        # pooled, then kept >= 0 (noise alone leaves no sensor-specific variance)
+        tau2 = np.maximum(band_pool(full, ring, COV_BAND)[idx]
+                          / band_pool(wfull, ring, COV_BAND)[idx], 0.0)
     Vi = np.linalg.inv(cov + tau2[:, None, None] * eye)
     Vp = np.einsum("nkl,nl->nk", Vi, phi)
     g = Vp / np.einsum("nk,nk->n", np.conj(phi), Vp)[:, None]
@@ -71,6 +77,25 @@ def test_ring_estimators_equal_the_numpy_formulation(K, nuisance):
         assert np.max(tau2_ref) > 0                  # the sensor-specific band is found
     assert np.allclose(tau2, tau2_ref, rtol=1e-9, atol=0)
     assert np.allclose(L, L_ref, rtol=0, atol=1e-9 * np.max(np.abs(L_ref)))
+
+
+def test_a_loud_order_lends_no_sensor_specific_variance():
+    # one order whose averages hold a non-synchronous line 10⁴ times the noise of the others
+    # (its covariance says so), drawn large: the common ring explains every other order, so
+    # the pooled sensor-specific variance stays at the noise level, not at the line's
+    rng = np.random.default_rng(5)
+    K, n_ord = 3, 385
+    ring = (np.arange(n_ord) % 48) != 0
+    ring[:2] = False
+    idx = np.flatnonzero(ring)
+    cov = _hpd(rng, idx.size, K)
+    phi = np.exp(1j * rng.uniform(0, 2 * np.pi, (idx.size, K)))
+    z = phi * (rng.normal(size=(idx.size, 1)) + 1j * rng.normal(size=(idx.size, 1)))
+    z += 0.03 * (rng.normal(size=z.shape) + 1j * rng.normal(size=z.shape))
+    cov[0] = cov[0] * 1e4
+    z[0] += 3.0 * np.sqrt(np.real(np.trace(cov[0])) / K) * np.exp(1j * rng.uniform(0, 6, K))
+    _, tau2 = ring_estimators(cov, phi, z, idx, ring, COV_BAND)
+    assert tau2[0] < 1e-2 * np.real(np.trace(cov[0])) / K
 
 
 def test_revolution_scatter_equals_the_weighted_moments():
@@ -100,6 +125,27 @@ def test_row_batched_resampling_equals_one_row_at_a_time():
     back = from_uniform(h)
     assert np.max(np.abs(back - c)) < 1e-12          # the inverse, row by row as well
     assert np.array_equal(back[5], from_uniform(h[5]))
+
+
+def test_resampling_a_large_low_order_displacement():
+    # a 3 mrad order-2 term (a speed-fluctuation line in the averages) beside a small high-order
+    # signature: |c|·N/2 > 1, where a fixed point on the grid would grow the high orders
+    rng = np.random.default_rng(4)
+    N = 704
+    f = np.zeros(N // 2 + 1, complex)
+    f[2] = 3e-3 * N / 2
+    f[300:352] = (rng.normal(size=52) + 1j * rng.normal(size=52)) * 1e-6 * N
+    c = np.fft.irfft(f, N)
+    h = to_uniform(c)
+    assert np.all(np.isfinite(h))
+    grid = 2 * np.pi * np.arange(N) / N
+    # h at the edges' true angles gives back the signature (band-limited evaluation)
+    H = np.fft.rfft(h)
+    n = np.arange(H.size)
+    w = np.where((n == 0) | (n == N // 2), 1.0, 2.0)
+    at = np.real(np.exp(1j * np.outer(grid + c, n)) @ (w * H)) / N
+    assert np.max(np.abs(at - c)) < 1e-3 * np.max(np.abs(c))
+    assert np.max(np.abs(from_uniform(h) - c)) < 1e-3 * np.max(np.abs(c))
 
 
 def test_ring_shift_finds_a_fractional_shift():

@@ -20,6 +20,7 @@ import h5py
 import pytest
 
 from orbitrig.fpga import words as W
+from orbitrig.fpga.bitfile import write_bitfile
 from orbitrig.host.recording import Recording
 from orbitrig.sim.emulation import generate_words
 from tests.orbitrig_command import ORBITRIG
@@ -168,12 +169,7 @@ def test_wrong_resource_is_one_clear_line(tmp_path):
 @pytest.mark.skipif(ctypes.util.find_library("NiFpga") is not None,
                     reason="this machine has the NI-RIO driver")
 def test_missing_driver_is_one_clear_line(tmp_path):
-    bitfile = tmp_path / "core.lvbitx"
-    bitfile.write_text(
-        "<Bitfile><SignatureRegister>ABC</SignatureRegister><Project><CompilationResultsTree>"
-        "<CompilationResults><NiFpga><BaseAddressOnDevice>0</BaseAddressOnDevice>"
-        "<DmaChannelAllocationList/></NiFpga></CompilationResults></CompilationResultsTree>"
-        "</Project><VI><RegisterList/></VI></Bitfile>")
+    bitfile = write_bitfile(tmp_path / "core.lvbitx")
     r = _run("acquire", "--rig", str(RIG), "--resource", "RIO0", "--bitfile", str(bitfile),
              "-o", str(tmp_path / "x.h5"), "--duration", "1", "--no-drive")
     assert r.returncode == 2

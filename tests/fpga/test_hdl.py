@@ -6,11 +6,14 @@ Each build below is simulated with the cocotb tests of
 ``orbitrig.fpga.model.CaptureModel(config).run(stimulus)`` bit for bit. Mutated cores (a
 deliberate one-token bug each) must fail the same tests, which shows the comparison can fail.
 Without GHDL or cocotb these tests skip, unless ``ORBITRIG_REQUIRE_HDL=1`` (set by ``.ci/run``),
-where they fail instead.
+where they fail instead. The last test runs the open FPGA flow of ``bench/hdl_timing.py``
+(GHDL, yosys and nextpnr for the ECP5, from the ``test`` extra) and requires 80 MHz on the
+slowest speed grade.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -156,8 +159,8 @@ def test_hdl_core_matches_the_reference_model(build: Build, toolchain, tmp_path:
 # --- the comparison can fail: deliberately broken cores ----------------------------------------
 MUTANTS = {
     # a pulse of exactly G cycles would be dropped
-    "filter_strict": ("orbitrig_edge_channel.vhd", "cnt_next >= unsigned(glitch_ticks)",
-                      "cnt_next > unsigned(glitch_ticks)"),
+    "filter_strict": ("orbitrig_edge_channel.vhd", "cnt_inc >= unsigned(glitch_ticks)",
+                      "cnt_inc > unsigned(glitch_ticks)"),
     # edges timestamped one tick off (the synchroniser latency not compensated exactly)
     "timestamp_late": ("orbitrig_edge_channel.vhd",
                        "tc_next <= t_prev2_40 when",
@@ -165,8 +168,8 @@ MUTANTS = {
     # the change detector comparing y(t) with the first flop instead of y(t-1)
     "one_flop_sync": ("orbitrig_edge_channel.vhd", "level_d <= sync2;", "level_d <= sync1;"),
     # the overflow record written with only one free slot
-    "overflow_one_slot": ("orbitrig_capture_core.vhd", "occ <= G_FIFO_DEPTH - 2",
-                          "occ <= G_FIFO_DEPTH - 1"),
+    "overflow_one_slot": ("orbitrig_capture_core.vhd", "room_2 := fifo_almost_full = '0'",
+                          "room_2 := fifo_full = '0'"),
     # heartbeats that meet a full pending register counted as dropped events
     "heartbeat_counted": ("orbitrig_capture_core.vhd", "if s /= SRC_HEARTBEAT then",
                           "if true then"),
@@ -175,8 +178,8 @@ MUTANTS = {
                   "use_bypass <= '1' when wr_en = '1' and empty_after_pop",
                   "use_bypass <= '0' when wr_en = '1' and empty_after_pop"),
     # a stale word presented in the arming cycle
-    "valid_while_arming": ("orbitrig_capture_core.vhd", "fifo_occ /= 0 and start = '0'",
-                           "fifo_occ /= 0"),
+    "valid_while_arming": ("orbitrig_capture_core.vhd", "fifo_empty = '0' and start = '0'",
+                           "fifo_empty = '0'"),
     # arming does not empty the FIFO
     "arm_keeps_fifo": ("orbitrig_capture_core.vhd", "clear => start", "clear => '0'"),
 }
@@ -330,3 +333,28 @@ def test_register_scenario_changes_every_live_register():
     for stim in _stimuli("register_changes", CONFIGS[0]):
         changed = {name for _, name, _ in stim.writes}
         assert changed == set(LIVE_REGISTERS) | {"ClearOverflow"}
+
+
+# --- timing through an open flow (bench/hdl_timing.py) -----------------------------------------
+@pytest.mark.slow
+def test_core_meets_80_mhz_on_the_slowest_ecp5_speed_grade(tmp_path: Path):
+    """GHDL → yosys synth_ecp5 → nextpnr-ecp5 at speed grade 6: the core alone closes 80 MHz,
+    its FIFO is block RAM, and the critical path reported is the one fmax comes from."""
+    cmd = [sys.executable, str(ROOT / "bench" / "hdl_timing.py"), "--json", "--speeds", "6",
+           "--views", "core", "--keep", str(tmp_path / "flow")]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    assert done.returncode == 0, done.stderr[-3000:]
+    res = json.loads(done.stdout.strip().splitlines()[-1])
+    if "skipped" in res:
+        if REQUIRE_HDL:
+            pytest.fail(f"ORBITRIG_REQUIRE_HDL is set but {res['skipped']}")
+        pytest.skip(f"the open FPGA flow is not installed: {res['skipped']}")
+    assert res["speed"] == 6 and res["target_mhz"] == 80
+    assert res["meets_target"] and res["fmax_mhz"] >= 80, (
+        f"{res['fmax_mhz']} MHz at speed grade 6; critical path {res['critical_path']}")
+    assert res["slack_ns"] > 0 and res["margin"] == pytest.approx(res["fmax_mhz"] / 80, abs=1e-2)
+    path = res["critical_path"]
+    assert path["delay_ns"] == pytest.approx(1e3 / res["fmax_mhz"], rel=0.02)
+    assert path["logic_ns"] + path["routing_ns"] == pytest.approx(path["delay_ns"], abs=0.01)
+    # the 1024 x 64-bit FIFO is block RAM (four 1024 x 18 DP16KD), not flip-flops
+    assert res["block_rams"] == 4 and 0 < res["ffs"] < 4000 and res["luts"] > 0

@@ -7,20 +7,13 @@ from pathlib import Path
 
 import pytest
 
+from orbitrig.fpga.bitfile import bitfile_xml
 from orbitrig.fpga.rig import Rig
 from orbitrig.host import rio
 from tests.host.fakeboard import FakeBoard
 
 ROOT = Path(__file__).resolve().parents[2]
 RIG_PATH = ROOT / "examples" / "paper-bench-rig.toml"
-
-BITFILE_XML = """<?xml version="1.0" encoding="UTF-8"?>
-<Bitfile><SignatureRegister>{sig}</SignatureRegister>
-<Project><CompilationResultsTree><CompilationResults><NiFpga>
-<BaseAddressOnDevice>0</BaseAddressOnDevice><DmaChannelAllocationList></DmaChannelAllocationList>
-</NiFpga></CompilationResults></CompilationResultsTree></Project>
-<VI><RegisterList></RegisterList></VI></Bitfile>
-"""
 
 
 @pytest.fixture(scope="session")
@@ -77,7 +70,7 @@ def fake_backend(monkeypatch: pytest.MonkeyPatch, rig: Rig):
 
 @pytest.fixture
 def bitfile(tmp_path: Path) -> Path:
-    """A minimal, valid .lvbitx (signature ABC123)."""
+    """The capture core's .lvbitx (:mod:`orbitrig.fpga.bitfile`) with the signature ABC123."""
     p = tmp_path / "orbitrig.lvbitx"
-    p.write_text(BITFILE_XML.format(sig="abc123"))
+    p.write_text(bitfile_xml(signature="abc123"))
     return p

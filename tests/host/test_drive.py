@@ -75,7 +75,7 @@ def test_dbc_describes_the_drive_messages():
     ("Feedback", {"ActualSpeed": 499.99, "Torque": -12.34, "Counter": 7}),
     ("Status", {"State": 4, "SetpointReached": 0, "FaultActive": 1, "FaultCode": 5,
                 "RampSetpoint": 250.0, "Counter": 1}),
-    ("Heartbeat", {"NodeState": 5, "Counter": 255}),
+    ("Heartbeat", {"NodeState": 127}),
 ])
 def test_dbc_round_trip(name, values):
     m = DB.get_message_by_name(name)
@@ -221,8 +221,10 @@ def test_heartbeat_loss_latches_an_error_and_requests_a_stop(bench, how):
     drv.on_error(seen.append)
     commands_on(obs, 1, [])                           # the ramp's own command
     getattr(sim, how)()
+    until(lambda: isinstance(drv.error, DriveHeartbeatLost))
+    commands_on(obs, 1, [])                           # the refreshes sent before the loss
     cmds = []
-    until(lambda: isinstance(drv.error, DriveHeartbeatLost) and commands_on(obs, 1, cmds))
+    until(lambda: commands_on(obs, 1, cmds))
     assert seen == [drv.error]
     assert "no heartbeat for" in str(drv.error) and "stop requested" in str(drv.error)
     assert all(c["QuickStop"] == 1 and c["Enable"] == 0 and c["SpeedSetpoint"] == 0 for c in cmds)
@@ -235,6 +237,41 @@ def test_heartbeat_loss_latches_an_error_and_requests_a_stop(bench, how):
     if how == "stop_heartbeat":                        # the drive obeyed: it stops
         drv.wait_settled(0.0, tolerance_rad_s=rpm(1), settle_s=0.02, timeout_s=WAIT_S,
                          allow_error=True)
+
+
+def test_commands_are_refreshed_periodically(bench):
+    """From the first command on, the latest one goes out every command period (50 ms), so a
+    drive with a command watchdog keeps running; before it, nothing is sent."""
+    drv, sim, obs = bench(command_timeout_s=0.3)
+    time.sleep(0.2)
+    assert commands_on(obs, 1, []) == []
+    drv.set_speed(rpm(120), rpm(3000))
+    time.sleep(1.0)
+    cmds = commands_on(obs, 1, [])
+    assert len(cmds) >= 8 and all(c["SpeedSetpoint"] == 120 and c["Enable"] for c in cmds)
+    assert drv.error is None and drv.status().state == "Running"   # no CommandTimeout
+
+
+def test_heartbeat_is_one_canopen_byte_and_nmt_start_is_sent():
+    """A drive that boots pre-operational sends only its 1-byte heartbeat until NMT Start."""
+    channel = f"nmt-{uuid.uuid4().hex[:8]}"
+    sim = start_simulated_drive("virtual", channel, 1, pre_operational=True)
+    obs = can.Bus(interface="virtual", channel=channel)
+    try:
+        hb = None
+        while hb is None:
+            m = obs.recv(timeout=WAIT_S)
+            assert m is not None
+            if m.arbitration_id == 0x701:
+                hb = bytes(m.data)
+        assert hb in (b"\x00", b"\x7f")                      # boot-up or pre-operational
+        with Drive("virtual", channel, 1, online_timeout_s=WAIT_S) as drv:
+            assert drv.status().state == "Disabled"
+        assert (0x01) in [c for _, c in sim.nmt_commands]
+        assert sim.nmt_state == 5
+    finally:
+        obs.shutdown()
+        sim.close()
 
 
 def test_drive_fault_is_raised_and_can_be_reset(bench):
@@ -289,11 +326,11 @@ def test_a_latched_fault_stays_in_status_until_reset():
             if m is not None and m.arbitration_id == CMD.frame_id + 1 and \
                     CMD.decode(m.data)["FaultReset"]:
                 cycle(40, 0, 0, t=m.timestamp - 1.0)
-                frame("Heartbeat", time.time(), NodeState=5, Counter=2)
+                frame("Heartbeat", time.time(), NodeState=5)
                 cycle(50, 0, 0)
                 return
 
-    frame("Heartbeat", time.time(), NodeState=5, Counter=1)
+    frame("Heartbeat", time.time(), NodeState=5)
     cycle(10, 2, 0)
     drv = Drive("virtual", channel, 1, bus=own, heartbeat_timeout_s=600,
                 online_timeout_s=WAIT_S).open()

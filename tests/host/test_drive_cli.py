@@ -64,7 +64,11 @@ def test_rig_file_supplies_the_bus(tmp_path, examples_dir, capsys):
 @pytest.mark.parametrize("argv, message", [
     (["status", "--channel", "cli-nobody", "--online-timeout", "0.2"], "no heartbeat within 0.2 s"),
     (["status", "--interface", "no-such-bus"], "cannot open the CAN bus"),
-    (["set-speed", "1e9", "--sim", "--channel", "cli-range"], "outside the DBC range"),
+    (["set-speed", "1e9", "--sim", "--channel", "cli-range", "--protocol", "dbc"],
+     "outside the DBC range"),
+    (["set-speed", "1e9", "--sim", "--channel", "cli-range2"],
+     "above the drive's max profile velocity (0x607F: 3000 rpm)"),
+    (["set-speed", "100", "--hold", "-1", "--sim"], "--hold must be >= 0"),
     (["set-speed", "100", "--accel", "0", "--sim"], "--accel must be > 0"),
     (["status", "--rig", "/nonexistent/rig.toml"], "cannot read"),
     (["status", "--node-id", "0", "--sim"], "node_id must be 1..127"),
@@ -74,3 +78,19 @@ def test_errors_are_one_line(argv, message, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("orbitrig drive: error: ") and message in err
     assert len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("protocol", ["cia402", "dbc"])
+def test_set_speed_ramps_holds_and_stops(chan, protocol, capsys):
+    """One command: ramp to 300 rpm, hold it 1 s under the watchdog, ramp to rest, disable."""
+    assert main(["drive", "set-speed", "300", "--accel", "3000", "--wait", "--settle-s", "0.1",
+                 "--hold", "1", "--channel", chan, "--protocol", protocol, "--sim",
+                 "--json"]) == 0
+    out = capsys.readouterr().out
+    d = last_json(out)
+    assert d["held_s"] == 1 and d["held_rpm"] == pytest.approx(300, abs=2)
+    assert d["stopped"] and abs(d["speed_rpm"]) <= 1.0
+    assert d["state"] in ("Disabled", "Ready")
+    assert out.count("Running") >= 3                    # the hold's status lines
+    if protocol == "cia402":
+        assert "(Operation enabled)" in out and d["profile_state"] != ""

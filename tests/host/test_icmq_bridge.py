@@ -110,7 +110,16 @@ def test_persistent_nak_fails_after_retries(url):
 
 def test_silent_bridge_times_out(url):
     with pytest.raises(BridgeTimeoutError, match="no answer within 0.02 s after 2 attempts"):
-        B.SerialBridge.open(url("drop=10"), timeout_s=0.02, retries=1)
+        B.SerialBridge.open(url("drop=10"), timeout_s=0.02, retries=1, ready_timeout_s=0)
+
+
+def test_open_waits_for_a_booting_bridge(url):
+    """INFO is asked again until ``ready_timeout_s`` has passed, not only ``retries`` times."""
+    with B.SerialBridge.open(url("drop=6"), timeout_s=0.02, retries=1,
+                             ready_timeout_s=2.0) as br:
+        assert br.stats.timeouts == 6 and br.bridge_info is not None
+    with pytest.raises(BridgeTimeoutError, match=r"waited 0.05 s for the bridge to start"):
+        B.SerialBridge.open(url("drop=50"), timeout_s=0.02, retries=0, ready_timeout_s=0.05)
 
 
 def test_i2c_nak_is_not_retried(url):

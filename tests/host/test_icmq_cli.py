@@ -71,7 +71,8 @@ def test_dump_eeprom_flags_a_bad_crc(port, capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["read", "--port", "icmqsim://x?chprel=0"], "not an iC-MQ release"),
-    (["read", "--port", "icmqsim://x?drop=99", "--timeout", "0.02", "--retries", "1"],
+    (["read", "--port", "icmqsim://x?drop=99", "--timeout", "0.02", "--retries", "1",
+      "--ready-timeout", "0"],
      "no answer within 0.02 s"),
     (["read", "--port", "/dev/orbitrig-none"], "cannot open"),
     (["write", "--port", "icmqsim://x?fresh=1", "INVA"], "expected NAME=VALUE"),

@@ -335,3 +335,145 @@ def test_bad_parameters(opts, message):
     kw = {"dbc": DBC, **opts}
     with pytest.raises(DriveSimError, match=message):
         SimulatedDrive(kw.pop("dbc"), **kw)
+
+
+# -- the CiA 402 node ------------------------------------------------------------------------
+
+EDS = DBC.with_name("cia402-drive.eds")
+
+
+@pytest.fixture
+def cia402():
+    """A started simulated CiA 402 node, a raw observer bus and a canopen client node (canopen's
+    own SDO client and NMT master, independent of the host's drive code)."""
+    import canopen
+
+    from orbitrig.sim.drive_cia402 import start as start402
+
+    channel = f"sim402-{uuid.uuid4().hex[:8]}"
+    obs = can.Bus(interface="virtual", channel=channel)
+    sim = start402(eds=EDS, channel=channel, node_id=NODE, time_constant_s=0.05)
+    net = canopen.Network()
+    net.connect(interface="virtual", channel=channel)
+    node = net.add_node(NODE, str(EDS))
+    node.sdo.RESPONSE_TIMEOUT = 2.0
+    yield sim, obs, node
+    net.disconnect()
+    sim.close()
+    obs.shutdown()
+
+
+def raw(obs, cob, timeout_s=WAIT_S, n=1):
+    """The next ``n`` frames with id ``cob`` on the observer bus (timestamp, data)."""
+    out, end = [], time.monotonic() + timeout_s
+    while len(out) < n:
+        m = obs.recv(timeout=max(0.0, end - time.monotonic()))
+        assert m is not None, f"no frame 0x{cob:X}"
+        if m.arbitration_id == cob:
+            out.append((m.timestamp, bytes(m.data)))
+    return out
+
+
+def test_cia402_boots_pre_operational_and_obeys_nmt(cia402):
+    import canopen
+    sim, obs, node = cia402
+    assert raw(obs, 0x700 + NODE)[0][1] in (b"\x00", b"\x7f")       # boot-up / heartbeat
+    time.sleep(0.05)
+    assert sim.nmt_state_name == "PRE-OPERATIONAL"
+    assert node.sdo[0x1000].raw == 0x00020192                        # answered while pre-op
+    while obs.recv(timeout=0) is not None:
+        pass
+    time.sleep(0.1)
+    ids = set()
+    while (m := obs.recv(timeout=0)) is not None:
+        ids.add(m.arbitration_id)
+    assert 0x180 + NODE not in ids                                   # no PDOs yet
+    node.nmt.state = "OPERATIONAL"
+    ts = [t for t, _ in raw(obs, 0x180 + NODE, n=5)]
+    assert np.allclose(np.diff(ts), 0.010, atol=1e-6)                # TPDO1 every 10 ms
+    node.nmt.state = "STOPPED"
+    until_state = time.monotonic() + WAIT_S
+    while raw(obs, 0x700 + NODE)[0][1] != b"\x04":
+        assert time.monotonic() < until_state
+    with pytest.raises(canopen.SdoCommunicationError):
+        node.sdo.RESPONSE_TIMEOUT = 0.2
+        node.sdo.MAX_RETRIES = 1                               # one attempt
+        _ = node.sdo[0x1000].raw                                     # no SDO when stopped
+    node.nmt.send_command(0x81)                                      # reset node
+    while raw(obs, 0x700 + NODE)[0][1] != b"\x00":                   # boot-up again
+        assert time.monotonic() < until_state
+    assert raw(obs, 0x700 + NODE)[0][1] == b"\x7f"
+    assert sim.nmt_state_name == "PRE-OPERATIONAL"
+
+
+def test_cia402_sdo_checks_access_and_existence(cia402):
+    import canopen
+    _, _, node = cia402
+    with pytest.raises(canopen.SdoAbortedError) as e:
+        node.sdo[0x6041].raw = 1                                     # read-only
+    assert e.value.code == 0x06010002
+    with pytest.raises(canopen.SdoAbortedError) as e:
+        node.sdo.upload(0x5FFF, 0)
+    assert e.value.code == 0x06020000                                # no such object
+    node.sdo[0x1017].raw = 50
+    assert node.sdo[0x1017].raw == 50
+
+
+def test_cia402_state_machine_and_pdo_remapping(cia402):
+    sim, obs, node = cia402
+    node.nmt.state = "OPERATIONAL"
+    node.sdo[0x6060].raw = 3
+
+    def statusword():
+        while obs.recv(timeout=0) is not None:
+            pass
+        return int.from_bytes(raw(obs, 0x180 + NODE)[0][1][:2], "little")
+
+    assert statusword() & 0x4F == 0x40                               # switch on disabled
+    node.sdo[0x6040].raw = 0x0F                                      # not valid from here
+    assert statusword() & 0x4F == 0x40
+    # at standstill a quick stop is over at once: Switch on disabled (option code 2)
+    for cw, want in ((0x06, 0x21), (0x07, 0x23), (0x0F, 0x27), (0x02, 0x40)):
+        node.sdo[0x6040].raw = cw
+        assert statusword() & 0x6F == want, hex(cw)
+    # the host's mapping is what the node sends: TPDO1 with the statusword alone
+    tpdo = node.tpdo[1]
+    tpdo.read(from_od=True)
+    tpdo.clear()
+    tpdo.add_variable(0x6041)
+    tpdo.save()
+    assert len(raw(obs, 0x180 + NODE, n=2)[-1][1]) == 2
+
+
+def test_cia402_rpdo_drives_the_motion_and_its_watchdog_faults(cia402):
+    sim, obs, node = cia402
+    node.sdo[0x6060].raw = 3
+    node.sdo[0x1400][5].raw = 100                                    # RPDO1 deadline, ms
+    node.rpdo.read(from_od=True)
+    node.nmt.state = "OPERATIONAL"
+    r1 = node.rpdo[1]
+    for cw in (0x06, 0x0F):
+        time.sleep(0.03)
+        r1[0x6040].raw = cw
+        r1[0x60FF].raw = 500
+        t_last = time.time()
+        r1.transmit()
+    emcy = raw(obs, 0x80 + NODE)[0]
+    code = int.from_bytes(emcy[1][:2], "little")
+    assert code == 0x8250 and emcy[1][2] & 0x11 == 0x11              # RPDO timeout, comm error
+    assert emcy[0] >= t_last + 0.1 - 0.011                            # not before the deadline
+    assert node.sdo[0x603F].raw == 0x8250 and sim.cia_state == 7      # Fault
+    node.sdo[0x6040].raw = 0x80                                      # fault reset
+    assert int.from_bytes(raw(obs, 0x80 + NODE)[0][1][:2], "little") == 0    # error reset
+
+
+def test_cia402_refuses_a_bad_eds(tmp_path):
+    from orbitrig.sim.drive_cia402 import SimulatedCiA402Drive
+    bad = tmp_path / "x.eds"
+    bad.write_text(EDS.read_text().replace("[6040]", "[6998]").replace("=0x6040", "=0x6998"))
+    with pytest.raises(DriveSimError, match="no object 0x6040"):
+        SimulatedCiA402Drive(bad)
+    with pytest.raises(DriveSimError, match="velocity_unit_rpm"):
+        SimulatedCiA402Drive(EDS, velocity_unit_rpm=0)
+    with pytest.raises(DriveSimError, match="command_timeout_s"):
+        SimulatedCiA402Drive(EDS, command_timeout_s=1.0)

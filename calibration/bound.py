@@ -1,0 +1,284 @@
+"""The Cramér–Rao lower bound of the per-edge signature, from the noise the recording itself shows.
+
+The model is the joint calibration's (docs/explanation/calibration-method.md, "The bound"):
+sensor k's synchronous average at order n (n cycles per revolution, common shaft-angle frame) is
+
+    z̄_k(n) = φ_k(n) G(n) + ē_k(n)          (ring orders: not multiples of the pole pairs)
+    z̄_k(n) = s_k(n) + ē_k(n)               (multiples of the pole pairs: each sensor's own)
+
+with G(n) the ring's component (common, seen with the phase φ_k(n) = exp(2πi n δ_k/N)), s_k(n)
+the sensor's own pattern and ē(n) the average of what is not synchronous: the edge-time
+quantisation at the capture clock, the sensors' reading noise and the shaft's non-synchronous
+motion (θ0 common to all sensors, the radial motion (X sin θ_k − Y cos θ_k)/R with its fixed
+geometric pattern across the sensors). ē(n) is zero-mean complex Gaussian with the K×K
+covariance S(n)/M_eff, S(n) the cross-spectral density of that content at order n per
+revolution (whatever its structure: the motion's geometric pattern is a part of S) and M_eff the
+effective number of averaged revolutions. The Fisher information of G(n) is then
+M_eff φᴴ S⁻¹ φ, of s_k(n) M_eff / S_kk(n); the speed fit's nuisance parameters (a spline with
+3.3 knots per revolution, not periodic) take no information from the orders ≥ 2 it cannot
+follow, and the mean and order 1 are unobservable (excluded). The bound of sensor k's per-edge
+RMS error is Parseval's sum of these variances over the orders 2 … N/2.
+
+S(n) is measured on the recording: the scatter of the one-revolution spectra of the final
+residuals about their mean, pooled over the neighbouring orders of the same kind
+(``BOUND_BAND`` each side). A strong line of motion away from the integer orders (a defect's
+harmonics) is counted by that scatter in full although the long average rejects most of it, so
+there the bound is of the stationary model and errs high.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft
+
+from orbitrig.calibration.revolution_average import Revolutions, per_revolution
+from orbitrig.calibration.sensor_track import Track
+from orbitrig.calibration.spectral import pole_orders
+
+#: orders pooled on each side for the cross-spectral density S(n) of the bound
+BOUND_BAND = 2
+#: DFT bins on each side of an integer order whose cross-power gives the covariance there
+NEIGHBOUR_BINS = 8
+#: neighbours pooled into an order's covariance differ from it by at most this factor (trace)
+POOL_SIMILAR = 10.0
+#: ridge added to S(n) (fraction of its mean diagonal): keeps an exactly singular scatter finite
+BOUND_RIDGE = 1e-9
+
+
+@dataclass(frozen=True)
+class SignatureBound:
+    """The bound of one recording: per sensor the per-edge RMS (rad) and per order the variance
+    (rad², rfft units of one revolution); ``noise_floor_rms_rad`` the part the sensors' white
+    noise alone (motion removed perfectly) would leave; ``revolutions_effective`` M_eff."""
+
+    rms_rad: np.ndarray               # (K,)
+    order_var: np.ndarray             # (K, n_ord)
+    noise_floor_rms_rad: np.ndarray   # (K,)
+    revolutions_effective: float
+
+
+def band_pool_same(x: np.ndarray, use: np.ndarray, band: int,
+                   similar: float = POOL_SIMILAR) -> np.ndarray:
+    """Mean of the covariances ``x`` (n_ord, K, K) over the orders within ±band where ``use``
+    holds, for the orders where it holds (others keep their own value); a neighbour whose
+    trace differs from the order's own by more than the factor ``similar`` is left out (a
+    strong line or a fluctuation at one order must not spread into its quiet neighbours, nor
+    they dilute it)."""
+    n_ord = x.shape[0]
+    tr = np.real(np.einsum("nkk->n", x)) if x.ndim == 3 else np.abs(x)
+    out = x.copy()
+    idx = np.flatnonzero(use)
+    acc = np.zeros((idx.size,) + x.shape[1:], dtype=x.dtype)
+    cnt = np.zeros(idx.size)
+    for d in range(-band, band + 1):
+        j = idx + d
+        ok = (j >= 0) & (j < n_ord)
+        jj = np.clip(j, 0, n_ord - 1)
+        ok &= use[jj]
+        ratio = tr[jj] / np.maximum(tr[idx], 1e-300)
+        ok &= (ratio <= similar) & (ratio >= 1.0 / similar)
+        acc += np.where(ok.reshape((-1,) + (1,) * (x.ndim - 1)), x[jj], 0.0)
+        cnt += ok
+    out[idx] = acc / np.maximum(cnt, 1).reshape((-1,) + (1,) * (x.ndim - 1))
+    return out
+
+
+def integer_order_density(tracks: Sequence[Track], revs: Revolutions,
+                          bins: int = NEIGHBOUR_BINS) -> np.ndarray:
+    """Covariance across the sensors of the synchronous averages' non-synchronous part, per order
+    (n_ord, K, K) complex, rfft units of one revolution (rad²).
+
+    The average at order n is the record's DFT (the complete common revolutions end to end, each
+    with its weight) at bin n·M, divided by the weights' sum. The signature lives only at those
+    bins; the ``bins`` bins on each side (n ± j/M orders, j = 1 … ``bins``) hold the same
+    non-synchronous content with the same leakage, so their mean cross-power is the covariance
+    at the integer order itself — also for motion concentrated between the orders (a line, or a
+    speed fluctuation the spline does not follow), which the scatter of single revolutions,
+    blurred over ±1 order, overstates."""
+    N = tracks[0].src.edges_per_rev
+    n_ord = N // 2 + 1
+    w = revs.weights[0]
+    M = int(w.size)
+    R = np.stack([per_revolution(tr.resid, rows, N) for tr, rows in zip(tracks, revs.rows)])
+    J = int(max(1, min(bins, M // 4)))
+    js = np.concatenate([np.arange(-J, 0), np.arange(1, J + 1)])
+    # only the bins n·M + j of the record's DFT (x[m, i] at sample m·N + i):
+    # X(nM + j) = Σ_i e^{-2πi n i/N} e^{-2πi j i/(MN)} Σ_m x[m, i] e^{-2πi j m/M}
+    E = np.exp(-2j * np.pi * np.outer(js, np.arange(M)) / M)            # (2J, M)
+    K = R.shape[0]
+    Rw = np.ascontiguousarray((R * w[None, :, None]).transpose(1, 0, 2)).reshape(M, K * N)
+    # two real matrix products (2J × M by M × K·N)
+    Y = (np.ascontiguousarray(E.real) @ Rw + 1j * (np.ascontiguousarray(E.imag) @ Rw)
+         ).reshape(js.size, K, N).transpose(1, 0, 2)
+    Y = Y * np.exp(-2j * np.pi * np.outer(js, np.arange(N)) / (M * N))[None]
+    V = scipy.fft.fft(Y, axis=-1, workers=1)[:, :, :n_ord].transpose(0, 2, 1)   # (K, n_ord, 2J)
+    freq = (np.arange(n_ord)[:, None] + js[None, :] / M)
+    V = V * np.exp(-2j * np.pi * np.asarray(revs.frac)[:, None, None] * freq[None] / N)
+    S: np.ndarray = np.einsum("knj,lnj->nkl", V, np.conj(V)) / js.size / float(w.sum()) ** 2
+    return S
+
+
+def ring_order_mse(S: np.ndarray, phi: np.ndarray, tau2: np.ndarray) -> np.ndarray:
+    """Per ring order and sensor, the least mean-square error of the sensor's signature
+    φ_k G + s_k (n, K) when the averages are z = φG + s + e: G free, s the sensor-specific part
+    (variance τ² each, independent), e of covariance S (n, K, K). It is the error of the best
+    linear unbiased predictor L = P + τ²V⁻¹(I − P) (V = S + τ²I, P = φgᴴ, g = V⁻¹φ/φᴴV⁻¹φ):
+    τ²(L − I)(L − I)ᴴ + L S Lᴴ, the Bayesian Cramér–Rao bound of this Gaussian model; with
+    τ² = 0 it is 1/φᴴS⁻¹φ for every sensor."""
+    n, K = phi.shape
+    eye = np.eye(K)
+    V = S + tau2[:, None, None] * eye
+    x = np.linalg.solve(V, np.concatenate([phi[:, :, None], np.broadcast_to(eye, (n, K, K))],
+                                          axis=2))
+    Viphi, Vi = x[:, :, 0], x[:, :, 1:]
+    den = np.real(np.sum(np.conj(phi) * Viphi, axis=1))
+    g = Viphi / den[:, None]
+    P = phi[:, :, None] * np.conj(g)[:, None, :]
+    L = P + tau2[:, None, None] * (Vi @ (eye - P))
+    D = L - eye
+    mse = tau2[:, None, None] * (D @ np.conj(D.transpose(0, 2, 1))) + L @ S @ np.conj(
+        L.transpose(0, 2, 1))
+    out: np.ndarray = np.real(np.einsum("nkk->nk", mse))
+    return out
+
+
+def ring_averages(tracks: Sequence[Track], revs: Revolutions) -> np.ndarray:
+    """The synchronous averages' spectra (K, n_ord) in the common frame (the signature)."""
+    N = tracks[0].src.edges_per_rev
+    n_ord = N // 2 + 1
+    w = revs.weights[0]
+    R = np.stack([per_revolution(tr.resid, rows, N) for tr, rows in zip(tracks, revs.rows)])
+    mean = np.einsum("m,kmn->kn", w, R) / float(w.sum())
+    ramp = np.exp(-2j * np.pi * np.outer(revs.frac, np.arange(n_ord)) / N)
+    z: np.ndarray = scipy.fft.rfft(mean, axis=-1, workers=1) * ramp
+    return z
+
+
+def shift_nuisance_var(S: np.ndarray, phi: np.ndarray, z: np.ndarray, n: np.ndarray,
+                       N: int) -> np.ndarray:
+    """Per ring order and sensor (n, K), the bound of the sensor's signature when the ring
+    shifts δ_1 … δ_K−1 are unknown too (δ_0 = 0: the first sensor's edges are the frame).
+
+    Real parameters: per order the ring G = G_r + iG_i, over all orders the shifts. With the
+    averages z ~ CN(φG, S), ∂z/∂G_r = φ, ∂z/∂G_i = iφ, ∂z/∂δ_k = (2πi n/N) φ_k G e_k = d_k,
+    the Fisher information is 2 Re[∂ᴴ S⁻¹ ∂]: per order A = 2aI (a = φᴴS⁻¹φ), B (2 × K−1)
+    = 2 (Re, Im) φᴴS⁻¹d_k, and C = Σ_n 2 Re dᴴS⁻¹d. The shifts' covariance is the inverse of
+    the Schur complement C − Σ_n BᵀB/2a; sensor k's error at order n is
+    φ_k (dG + i (2πn/N) G dδ_k), its variance follows from the joint covariance. ``z``: the
+    averages (n, K), from which G is taken (Ĝ = φᴴS⁻¹z / a)."""
+    nn, K = phi.shape
+    m = K - 1
+    Sinv_phi = np.linalg.solve(S, phi[:, :, None])[:, :, 0]             # (n, K)
+    a = np.real(np.sum(np.conj(phi) * Sinv_phi, axis=1))                 # (n,)
+    G = np.sum(np.conj(Sinv_phi) * z, axis=1) / np.maximum(a, 1e-300)    # (n,)
+    c = 2.0 * np.pi * n / N
+    # d_k = i c φ_k G e_k  (k = 1 … K-1)
+    dk = 1j * (c * G)[:, None] * phi[:, 1:]                              # (n, m)
+    # φᴴ S⁻¹ d_k = conj(S⁻¹φ)_k d_k (S Hermitian)
+    pd = np.conj(Sinv_phi[:, 1:]) * dk                                   # (n, m)
+    B = np.stack([2.0 * np.real(pd), 2.0 * np.imag(pd)], axis=1)         # (n, 2, m)
+    Sinv = np.linalg.inv(S)
+    Cn = 2.0 * np.real(np.conj(dk)[:, :, None] * Sinv[:, 1:, 1:] * dk[:, None, :])   # (n,m,m)
+    Ceff = np.sum(Cn, axis=0) - np.einsum("nik,nil->kl", B, B / (2.0 * a)[:, None, None])
+    try:
+        Sd = np.linalg.inv(Ceff)
+    except np.linalg.LinAlgError:
+        Sd = np.full((m, m), np.inf)
+    Ainv = 1.0 / (2.0 * a)                                               # A⁻¹ = I/(2a)
+    AB = B * Ainv[:, None, None]                                         # A⁻¹B (n, 2, m)
+    covG = Ainv[:, None, None] * np.eye(2)[None] + np.einsum("nik,kl,njl->nij", AB, Sd, AB)
+    covGd = -np.einsum("nik,kl->nil", AB, Sd)                            # (n, 2, m)
+    out = np.empty((nn, K))
+    trG = covG[:, 0, 0] + covG[:, 1, 1]
+    out[:, 0] = trG
+    Gr, Gi = np.real(G), np.imag(G)
+    for k in range(m):
+        out[:, k + 1] = (trG + c ** 2 * np.abs(G) ** 2 * Sd[k, k]
+                         + 2.0 * c * (-Gi * covGd[:, 0, k] + Gr * covGd[:, 1, k]))
+    res: np.ndarray = np.maximum(out, 0.0)
+    return res
+
+
+def signature_bound(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
+                    delta: np.ndarray | None, band: int = BOUND_BAND,
+                    sensor_specific: np.ndarray | None = None,
+                    density: tuple[np.ndarray, np.ndarray] | None = None) -> SignatureBound:
+    """The Cramér–Rao bound of every track's per-edge signature (see the module docstring).
+
+    ``delta``: the ring shifts δ_k (edges, common frame, against the first track) of the joint
+    model; None (one sensor, or sensors with different edge counts in separate frames) gives
+    each sensor's own bound, M_eff/S_kk at every order. ``sensor_specific``: per order
+    (n_ord), the variance τ² of what each sensor does not share with the ring at ring orders,
+    as the joint estimate measured it (None: the ring exactly common); the bound is then the
+    least error of that model (:func:`ring_order_mse`). ``density``: the covariance per order
+    already measured and pooled (over ring orders, over the pole-pair multiples), as the joint
+    estimate keeps it; None measures it here."""
+    N = tracks[0].src.edges_per_rev
+    K = len(tracks)
+    n_ord = N // 2 + 1
+    orders = np.arange(n_ord)
+    w = revs.weights[0]
+    m_eff = float(w.sum()) ** 2 / float(np.sum(w ** 2))
+    pole = pole_orders(n_ord, pole_pairs)
+    ring = ~pole
+    ring[:2] = False
+    own = pole.copy()
+    own[:2] = False
+    if density is not None:
+        S = np.where(ring[:, None, None], density[0], density[1])
+    else:
+        S = integer_order_density(tracks, revs)
+        S = band_pool_same(band_pool_same(S, ring, band), own, band)
+    diag = np.real(np.einsum("nkk->nk", S))                       # (n_ord, K)
+    var = np.zeros((K, n_ord))
+    var[:, 2:] = diag[2:].T
+    if delta is not None and K >= 2:
+        idx = np.flatnonzero(ring)
+        phi = np.exp(2j * np.pi * np.outer(orders[idx], np.asarray(delta)) / N)   # (n, K)
+        Sr = S[idx]
+        scale = np.maximum(np.real(np.einsum("nkk->n", Sr)) / K, 1e-300)
+        Sr = Sr + (BOUND_RIDGE * scale)[:, None, None] * np.eye(K)
+        tau2 = np.zeros(idx.size) if sensor_specific is None else np.asarray(
+            sensor_specific, dtype=np.float64)[idx]
+        var[:, idx] = ring_order_mse(Sr, phi, tau2).T
+        if K >= 2 and sensor_specific is None:
+            var[:, idx] = shift_nuisance_var(Sr, phi, ring_averages(tracks, revs)[:, idx].T,
+                                             orders[idx], N).T
+    weight = np.full(n_ord, 2.0)
+    weight[:2] = 0.0
+    if N % 2 == 0:
+        weight[-1] = 1.0
+    per_edge = (var @ weight) / N ** 2
+    # the white part alone: the lowest tenth of each sensor's density over the orders, flat
+    floor = np.quantile(diag[2:], 0.1, axis=0)
+    floor_edge = floor * weight.sum() / N ** 2
+    if delta is not None and K >= 2:
+        # with the ring common, the white noise of K sensors averages (ring orders)
+        share = float(np.sum(weight[ring])) / weight.sum()
+        floor_edge = floor_edge * (1.0 - share) + share * (1.0 / np.sum(1.0 / floor)) \
+            * weight.sum() / N ** 2
+    return SignatureBound(rms_rad=np.sqrt(per_edge), order_var=var,
+                          noise_floor_rms_rad=np.sqrt(floor_edge),
+                          revolutions_effective=float(m_eff))
+
+
+def white_noise_bound(noise_rad: float, clock_hz: float, speed_rad_s: float, n_sensors: int,
+                      edges_per_rev: int, pole_pairs: int, revolutions: float) -> float:
+    """The bound (per-edge RMS, rad) when only white noise is not synchronous: the sensors'
+    reading noise ``noise_rad`` (RMS per edge) and the edge-time quantisation at ``clock_hz``
+    (a tick at ``speed_rad_s`` is uniform: variance (ω/f)²/12), ``revolutions`` averaged; the
+    ring orders are common to ``n_sensors`` (their noise averages), the pole-pair multiples
+    each sensor's own. The shaft's own motion would add to it: a floor, not a forecast."""
+    N = int(edges_per_rev)
+    var_edge = noise_rad ** 2 + (speed_rad_s / clock_hz) ** 2 / 12.0
+    n_ord = N // 2 + 1
+    weight = np.full(n_ord, 2.0)
+    weight[:2] = 0.0
+    if N % 2 == 0:
+        weight[-1] = 1.0
+    pole = pole_orders(n_ord, pole_pairs)
+    per_order = np.where(pole, 1.0, 1.0 / max(n_sensors, 1)) * N * var_edge / revolutions
+    return float(np.sqrt(per_order @ weight) / N)
