@@ -60,14 +60,24 @@ def write(path: str | Path, rows: Sequence[dict[str, Any]], meta: dict[str, Any]
     return p
 
 
-def read(path: str | Path) -> tuple[Any, dict[str, Any]]:
-    """A trend table and its metadata (``RecordingError`` for a file that is not one)."""
+def read_parquet(path: str | Path) -> Any:
+    """The ``pyarrow.Table`` of a Parquet file, from one read of its bytes: opened by its path,
+    pyarrow opens the file more than once, and a writer renaming a new table into place between
+    two opens gives a footer and pages of different versions. A whole read takes one version
+    (the open file is the old one after a rename). Raises OSError or pyarrow's ArrowInvalid."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    return pq.read_table(pa.BufferReader(Path(path).read_bytes()))
+
+
+def read(path: str | Path) -> tuple[Any, dict[str, Any]]:
+    """A trend table and its metadata (``RecordingError`` for a file that is not one)."""
+    import pyarrow as pa
+
     p = Path(path)
     try:
-        table = pq.read_table(p)
+        table = read_parquet(p)
     except (OSError, pa.ArrowInvalid) as exc:
         raise RecordingError(f"{p}: not a readable trend table ({exc})") from None
     raw = (table.schema.metadata or {}).get(META_KEY)

@@ -49,9 +49,9 @@ class TrendFile:
         if stamp == self._stamp:
             return False
         try:
-            import pyarrow.parquet as pq
+            from orbitrig.host.trend.table import read_parquet   # (not at start: pyarrow)
 
-            table = pq.read_table(self.path)
+            table = read_parquet(self.path)
         except (OSError, ValueError) as exc:     # pyarrow's errors derive from these
             self.data = {**self.data, "error": f"{self.path.name}: not readable as Parquet "
                                                f"({str(exc).splitlines()[0]})"}
