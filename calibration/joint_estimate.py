@@ -57,8 +57,12 @@ SHIFT_OUTLIER = 1000.0
 #: orders pooled on each side for the covariance of the averages at an integer order (from the
 #: record's spectrum beside that order, :func:`orbitrig.calibration.bound.integer_order_density`)
 DENSITY_BAND = 2
-#: backfit passes that measure that covariance afresh (later ones keep the last)
-DENSITY_PASSES = 1
+#: backfit passes that measure that covariance afresh (later ones keep the last): the first
+#: pass's residuals (those of the ring shifts) are of a speed fit made without the signature,
+#: which takes part of the ring's low orders and leaves their aliases (order n at |n − k·knots
+#: per revolution|, e.g. 17 % of order 2 at order 1.3 with 3.3 knots) beside the low orders;
+#: the second pass's residuals, fitted with the first estimate, are free of them
+DENSITY_PASSES = 2
 #: ridge added to that covariance (fraction of its mean diagonal)
 COV_RIDGE = 1e-3
 #: a direction across sensors whose share of the scatter exceeds the weakest by this factor is
@@ -237,8 +241,9 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
         return offsets
 
     # covariance of the averages at each integer order, from the record's spectrum beside it
-    # (measured on the first pass's residuals, those of the ring shifts, then kept: the bins
-    # beside the orders hardly change when the signature is removed)
+    # (measured on the first pass's residuals, those of the ring shifts, and again on the
+    # second's, then kept: once the first estimate is in the speed fit, the bins beside the
+    # orders hardly change as the signature converges)
     if state.get("passes", 0) < DENSITY_PASSES or "density" not in state:
         # the first pass's residuals are those the ring shifts were measured on
         dens = state.pop("density_raw", None) if state.get("passes", 0) == 0 else None
