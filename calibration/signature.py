@@ -142,6 +142,12 @@ def _level0(src: SensorEdges, origin_count: int, direction: int) -> int | None:
     return lvl if direction > 0 else 1 - lvl
 
 
+#: the backfitting's convergence (rad): what the passes still to come would move a correction;
+#: a thousandth of a µrad, against bounds of 0.09 µrad and more on the calibration sweep (a
+#: tighter one costs a pass in some runs and moves no figure of the sweep by 0.001 µrad)
+TOL_RAD = 1e-9
+
+
 def _converged(change: float, previous: float, tol_rad: float) -> bool:
     """Whether the backfitting has converged: the last pass moved no correction by ``tol_rad``,
     or what the passes still to come would move it, at the rate of the last two (the
@@ -167,7 +173,7 @@ def check_options(method: str, knots_per_rev: float, window: str) -> None:
 
 def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: int = 1,
              direction: int | None = None, knots_per_rev: float = KNOTS_PER_REV,
-             window: str = "rect", max_iter: int = 40, tol_rad: float = 1e-10
+             window: str = "rect", max_iter: int = 40, tol_rad: float = TOL_RAD
              ) -> SignatureEstimate:
     """Estimate every sensor's signature (rad per edge, table order) from one recording.
 
@@ -187,7 +193,7 @@ def estimate(sensors: Sequence[SensorEdges], method: str = "joint", pole_pairs: 
 def estimate_prefitted(sensors: Sequence[SensorEdges], prefits: Sequence[NominalFit | None] | None,
                        method: str = "joint", pole_pairs: int = 1, direction: int | None = None,
                        knots_per_rev: float = KNOTS_PER_REV, window: str = "rect",
-                       max_iter: int = 40, tol_rad: float = 1e-10) -> SignatureEstimate:
+                       max_iter: int = 40, tol_rad: float = TOL_RAD) -> SignatureEstimate:
     """Estimate every sensor's signature (rad per edge, table order) from one recording, as
     :func:`estimate` (the same arguments), with the first speed fit of some sensors already
     made: ``prefits[k]`` is :func:`nominal_fit` of sensor k's very ``t`` and ``count`` with
