@@ -65,6 +65,11 @@ DENSITY_BAND = 2
 DENSITY_PASSES = 2
 #: ridge added to that covariance (fraction of its mean diagonal)
 COV_RIDGE = 1e-3
+#: an order whose averages hold, beyond the common ring, this many times the variance of the
+#: covariance's dominant direction along it holds a quasi-synchronous line (a speed-fluctuation
+#: sinusoid within the record's resolution of the order); the ring shifts' refinement counts it
+#: at its measured size
+LINE_EXCESS = 30.0
 #: a direction across sensors whose share of the scatter exceeds the weakest by this factor is
 #: treated as a nuisance of unknown size (a defect's orbit along one direction)
 DEFLATE_RATIO = 8.0
@@ -150,6 +155,25 @@ def refine_shifts(delta: np.ndarray, z: np.ndarray, n: np.ndarray, Vi: np.ndarra
         if np.max(np.abs(step)) < 1e-7:
             break
     return d
+
+
+def line_term(cov: np.ndarray, z: np.ndarray, phi: np.ndarray, Vi: np.ndarray,
+              excess: float = LINE_EXCESS) -> np.ndarray:
+    """The quasi-synchronous lines in the averages ``z`` (n, K) at ring orders with phase
+    vectors ``phi`` (n, K), as a covariance (n, K, K) to add to ``cov``: at an order where what
+    the common ring (fitted by generalised least squares with the inverse covariance ``Vi``)
+    leaves along the dominant direction v of ``cov`` exceeds ``excess`` times its variance
+    there, that misfit's power p, as p·vvᴴ (zero elsewhere). The bins beside an order, where the
+    covariance is measured, see only a line's sidelobes; counted at its size, it cannot pull a
+    fit."""
+    lam, vec = np.linalg.eigh(cov)
+    v = vec[:, :, -1]
+    Vphi = (Vi @ phi[:, :, None])[:, :, 0]
+    G = np.sum(np.conj(Vphi) * z, axis=1) / np.real(np.sum(np.conj(phi) * Vphi, axis=1))
+    p = np.abs(np.sum(np.conj(v) * (z - phi * G[:, None]), axis=1)) ** 2
+    p = np.where(p > excess * lam[:, -1], p, 0.0)
+    out: np.ndarray = p[:, None, None] * (v[:, :, None] * np.conj(v)[:, None, :])
+    return out
 
 
 def shift_weights(var: np.ndarray, use: np.ndarray) -> np.ndarray:
@@ -325,7 +349,13 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
         zr_now = (zbar0 + offsets)[:, idx].T
         if "cross" in state:
             zr_now = zr_now - state["cross"].T
-        delta = refine_shifts(delta, zr_now, orders[idx], Vi0, N)
+        # (a quasi-synchronous line weighs in the shifts' likelihood as if known to the
+        # variance beside its order: counted at its size, it does not pull them)
+        lines = line_term(cov_scatter, zr_now,
+                          np.exp(2j * np.pi * np.outer(orders[idx], delta) / N), Vi0)
+        stats["line_orders"] = int(np.count_nonzero(np.real(np.einsum("nkk->n", lines))))
+        Vi_shift = np.linalg.inv(cov_r + lines) if stats["line_orders"] else Vi0
+        delta = refine_shifts(delta, zr_now, orders[idx], Vi_shift, N)
     state["a1"], state["delta"] = a1, delta.copy()
     phi = np.exp(2j * np.pi * np.outer(delta, orders) / N)
     own1 = np.exp(2j * np.pi * (delta + shifts + revs.frac) / N)
