@@ -340,7 +340,9 @@ def test_acquire_speed_with_a_cia402_drive(fake_backend, tmp_path, capsys):
     assert rc == 0 and summary["warnings"] == []
     with Recording.open(out) as r:
         d = r.drive
-    assert len(d) >= 20 and np.all(np.abs(d["speed"] / RAD_S_PER_RPM - 450) <= 2)
+    # TPDO1 every 10 ms over 0.3 s: about 30 samples; the simulated drive's thread runs late on a
+    # loaded machine (19 seen in CI), so a third of them is asked for
+    assert len(d) >= 10 and np.all(np.abs(d["speed"] / RAD_S_PER_RPM - 450) <= 2)
     assert {decode_status_word(int(w))["state"] for w in d["status"]} == {2}
 
 
