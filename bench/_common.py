@@ -75,6 +75,14 @@ def scaled(k: float, where: Path) -> Path:
     return p
 
 
+def kept_up(r: dict, seconds: float) -> bool:
+    """A real-time step passed: nothing overflowed or was dropped, and the capture kept pace
+    with the wall clock (at least 95 % of ``seconds`` captured, in at most 1.5 × ``seconds``
+    + 1 s of wall time)."""
+    kept_pace = r["capture_s"] >= 0.95 * seconds and r["wall_s"] <= seconds * 1.5 + 1.0
+    return bool(r["overflow"] == 0 and r["dropped"] == 0 and kept_pace)
+
+
 def rss_mb() -> float:
     """Current resident set size (MiB)."""
     for line in Path("/proc/self/status").read_text().splitlines():

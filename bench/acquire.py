@@ -41,7 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench._common import PAPER_RATE, parser, report, rss_mb, scaled  # noqa: E402
+from bench._common import PAPER_RATE, kept_up, parser, report, rss_mb, scaled  # noqa: E402
 from orbitrig.fpga.registers import DMA_FIFO_NAME  # noqa: E402
 from orbitrig.host.acquire import configure, record  # noqa: E402
 from orbitrig.fpga.bitfile import write_bitfile  # noqa: E402
@@ -176,9 +176,7 @@ def main() -> None:
         best_k, best = 0.0, None
         for k in (float(x) for x in args.scales.split(",")):
             r = recorded(scaled(k, tmp), tmp / f"rt{k:g}.h5", args.seconds, "realtime")
-            kept_pace = r["capture_s"] >= 0.95 * args.seconds and \
-                r["wall_s"] <= args.seconds * 1.5 + 1.0
-            ok = r["overflow"] == 0 and r["dropped"] == 0 and kept_pace
+            ok = kept_up(r, args.seconds)
             lines.append(f"real time x{k:g}: {r['stream_words_per_s'] / 1e6:.3f} M words/s "
                          f"({r['stream_words_per_s'] / PAPER_RATE:.1f}x paper), overflow "
                          f"{r['overflow']} (dropped {r['dropped']}), host FIFO peak "
@@ -193,9 +191,7 @@ def main() -> None:
         ni_k, ni_best = 0.0, None
         for k in (float(x) for x in args.scales.split(",")):
             r = recorded_nifpga(scaled(k, tmp), tmp / f"ni{k:g}.h5", bitfile, args.seconds)
-            kept_pace = r["capture_s"] >= 0.95 * args.seconds and \
-                r["wall_s"] <= args.seconds * 1.5 + 1.0
-            ok = r["overflow"] == 0 and r["dropped"] == 0 and kept_pace
+            ok = kept_up(r, args.seconds)
             lines.append(f"real time through nifpga (RIO0) x{k:g}: "
                          f"{r['stream_words_per_s'] / 1e6:.3f} M words/s "
                          f"({r['stream_words_per_s'] / PAPER_RATE:.1f}x paper), overflow "

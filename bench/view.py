@@ -30,7 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench._common import PAPER_RATE, SCENARIO, parser, report, scaled  # noqa: E402
+from bench._common import PAPER_RATE, SCENARIO, kept_up, parser, report, scaled  # noqa: E402
 from orbitrig.host.acquire import record  # noqa: E402
 
 VIEW = [sys.executable, "-c", "import sys; from orbitrig.host.cli import main; sys.exit(main())",
@@ -144,8 +144,7 @@ def steps(tmp: Path, scales: list[float], seconds: float, view: bool, lines: lis
     best_k, best = 0.0, None
     for k in scales:
         r = run(scaled(k, tmp), tmp / f"rt{k:g}.h5", seconds, "realtime", view)
-        kept_pace = r["capture_s"] >= 0.95 * seconds and r["wall_s"] <= seconds * 1.5 + 1.0
-        ok = r["overflow"] == 0 and r["dropped"] == 0 and kept_pace
+        ok = kept_up(r, seconds)
         lines.append(f"real time x{k:g} {'with' if view else 'without'} the viewer: "
                      f"{r['stream_words_per_s'] / 1e6:.3f} M words/s "
                      f"({r['stream_words_per_s'] / PAPER_RATE:.1f}x paper), overflow "
