@@ -22,17 +22,17 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from nifpga.nifpga import FpgaViState
 
 from orbitrig.fpga import words as W
 from orbitrig.fpga.bitfile import core_signature
 from orbitrig.fpga.board import WordArray
-from orbitrig.fpga.memory_board import MemoryBoard, MemoryWordFifo
+from orbitrig.fpga.memory_board import MemoryWordFifo
 from orbitrig.fpga.model import CoreConfig
 from orbitrig.fpga.registers import LIVE_REGISTERS
 from orbitrig.fpga.rig import Rig
 from orbitrig.sim.emulation import Emulation
 from orbitrig.sim.errors import EmulatorError, ScenarioError
+from orbitrig.sim.fpga_vi import FpgaViBoard
 from orbitrig.sim.pacing import PacedRun, parse_pace
 from orbitrig.sim.scenario import Scenario
 
@@ -72,7 +72,7 @@ class EmulatedTruth:
         return self._session.emulation.truth_attrs()
 
 
-class EmulatedSession(MemoryBoard):
+class EmulatedSession(FpgaViBoard):
     """An emulated sbRIO running the orbitrig capture core, with the ``nifpga.Session``
     surface the host uses (see the module docstring).
 
@@ -123,42 +123,19 @@ class EmulatedSession(MemoryBoard):
 
     def _power_up(self) -> dict[str, int]:
         """The controls' values when the session opens (a fault may have left one set)."""
-        values = {n: r.reset for n, r in self._regmap.items() if r.access != "R"}
-        return self.scenario.faults.power_up(values)
+        return self.scenario.faults.power_up(self.default_controls())
 
     # -- the FPGA VI ---------------------------------------------------------------------
-    def run(self, wait_until_done: bool = False) -> None:
-        """Start the FPGA VI (it starts on open unless ``no_run``)."""
-        self.check_open("Run")
-        self._running = True
-
-    def abort(self) -> None:
-        """Stop the FPGA VI at once: capture stops, nothing more is delivered."""
-        self.check_open("Abort")
-        with self.lock:
-            self._run.halt()
-            self._running = False
-
-    def reset(self) -> None:
-        """Reset the VI: controls back to their defaults, capture stopped, buffers emptied."""
-        self.check_open("Reset")
-        with self.lock:
-            self._run.halt()
-            self._running = False
-            self._controls = {n: r.reset for n, r in self._regmap.items() if r.access != "R"}
-            self.words_fifo.clear()
+    def halt_capture(self) -> None:
+        """Stop the paced run at once: capture stops, nothing more is delivered."""
+        self._run.halt()
 
     def close(self, reset_if_last_session: bool = False) -> None:
         """Close the session (further use raises nifpga's InvalidSessionError)."""
         with self.lock:
             super().close()
-            self._run.halt()
+            self.halt_capture()
             self._em.close()
-
-    @property
-    def fpga_vi_state(self) -> Any:
-        """``nifpga.FpgaViState``: Running while the VI runs."""
-        return FpgaViState.Running if self._running else FpgaViState.NotRunning
 
     # -- registers -----------------------------------------------------------------------
     def read_register(self, name: str) -> int:

@@ -20,16 +20,15 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-from nifpga.nifpga import FpgaViState
 
 from orbitrig.fpga.bitfile import core_signature
 from orbitrig.fpga.board import WordArray
-from orbitrig.fpga.memory_board import MemoryBoard, MemoryWordFifo
+from orbitrig.fpga.memory_board import MemoryWordFifo
 from orbitrig.fpga.registers import register_map
 from orbitrig.sim.errors import EmulatorError
+from orbitrig.sim.fpga_vi import FpgaViBoard
 from orbitrig.sim.nifpga_library import EmulatedNiFpga, install_library, split_spec
 
 _FIFO_DEPTH = 1024
@@ -56,7 +55,7 @@ def _release_times(words: WordArray, clock_hz: int) -> np.ndarray:
     return np.interp(np.arange(words.size), hb, (ticks - ticks[0]) / clock_hz)
 
 
-class ReplayBoard(MemoryBoard):
+class ReplayBoard(FpgaViBoard):
     """The capture core replaying ``words`` (see the module docstring); ``pace``: None for
     fast, else the factor over real time."""
 
@@ -70,38 +69,16 @@ class ReplayBoard(MemoryBoard):
         self._clock = clock
         self._at = _release_times(words, clock)
         self._pace = pace
-        self._controls = {n: r.reset for n, r in self._regmap.items() if r.access != "R"}
+        self._controls = self.default_controls()
         self._sent = 0
         self._armed = False
         self._t0 = 0.0
         self._running = not no_run
 
     # -- the FPGA VI ---------------------------------------------------------------------
-    def run(self) -> None:
-        """Start the FPGA VI."""
-        self.check_open("Run")
-        self._running = True
-
-    def abort(self) -> None:
-        """Stop the FPGA VI: nothing more is delivered."""
-        self.check_open("Abort")
-        with self.lock:
-            self._armed = False
-            self._running = False
-
-    def reset(self) -> None:
-        """Controls back to their defaults, capture stopped, buffer emptied."""
-        self.check_open("Reset")
-        with self.lock:
-            self._armed = False
-            self._running = False
-            self._controls = {n: r.reset for n, r in self._regmap.items() if r.access != "R"}
-            self.words_fifo.clear()
-
-    @property
-    def fpga_vi_state(self) -> Any:
-        """``nifpga.FpgaViState``: Running while the VI runs."""
-        return FpgaViState.Running if self._running else FpgaViState.NotRunning
+    def halt_capture(self) -> None:
+        """Disarm: nothing more is delivered."""
+        self._armed = False
 
     # -- registers -----------------------------------------------------------------------
     def read_register(self, name: str) -> int:
