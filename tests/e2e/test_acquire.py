@@ -86,14 +86,17 @@ def test_two_seconds_are_byte_identical_to_the_emulator(tmp_path):
     assert got["duration_s"] == pytest.approx(2.0, abs=1e-3)
 
 
-def test_host_stall_overflow_is_recorded_like_the_emulator_reports_it(tmp_path):
+def stall_scenario(tmp_path: Path) -> Path:
+    """The paper bench with a 50 ms host stall at 0.3 s (the host FIFO overflows)."""
     scenario = tmp_path / "stall.toml"
     scenario.write_text(SCENARIO.read_text().replace(
         "[run]", "[faults.host_stall]\nat_s = 0.3\nduration_s = 0.05\n\n[run]", 1))
-    out = tmp_path / "stall.h5"
-    r = _run("acquire", "--scenario", str(scenario), "-o", str(out), "--duration", "0.6",
-             "--pace", "fast", "--json")
-    assert r.returncode == 0, r.stderr
+    return scenario
+
+
+def check_stall_recording(out: Path, scenario: Path, summary: dict) -> None:
+    """0.6 s of :func:`stall_scenario` acquired into ``out``: the emulator's words byte for byte,
+    its overflow records as events and gaps, and the summary's counts."""
     ref = generate_words(scenario, 0.6)
     dec = W.decode(ref)
     assert len(dec.overflows) > 0
@@ -103,9 +106,17 @@ def test_host_stall_overflow_is_recorded_like_the_emulator_reports_it(tmp_path):
         assert ov["count"].tolist() == dec.overflows.count.tolist()
         assert ov["tick_start"].tolist() == dec.overflows.first_tick.tolist()
         assert len(rec.gaps("s0")) >= len(ov)
-    summary = _json(r.stdout)
     assert summary["overflow_events"] == len(dec.overflows)
     assert summary["dropped_events"] == dec.dropped_events > 0
+
+
+def test_host_stall_overflow_is_recorded_like_the_emulator_reports_it(tmp_path):
+    scenario = stall_scenario(tmp_path)
+    out = tmp_path / "stall.h5"
+    r = _run("acquire", "--scenario", str(scenario), "-o", str(out), "--duration", "0.6",
+             "--pace", "fast", "--json")
+    assert r.returncode == 0, r.stderr
+    check_stall_recording(out, scenario, _json(r.stdout))
 
 
 def test_sigkill_leaves_a_readable_file_up_to_the_last_second(tmp_path):

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from orbitrig.fpga import words as W
 from orbitrig.fpga.bitfile import write_bitfile
 from orbitrig.host.recording import Recording
 from orbitrig.sim.emulation import generate_words
+from tests.e2e.test_acquire import check_stall_recording, stall_scenario
 from tests.orbitrig_command import ORBITRIG
 from tests.sim.test_stream_pinned import VARIANTS
 
@@ -94,22 +94,12 @@ def test_pace_is_not_an_option_of_a_real_board(tmp_path):
 
 
 def test_host_stall_overflow_through_nifpga(tmp_path):
-    scenario = tmp_path / "stall.toml"
-    scenario.write_text(SCENARIO.read_text().replace(
-        "[run]", "[faults.host_stall]\nat_s = 0.3\nduration_s = 0.05\n\n[run]", 1))
+    scenario = stall_scenario(tmp_path)
     out = tmp_path / "stall.h5"
     r = _run("acquire", "--rig", str(_rig(tmp_path)), "--resource", "RIO0", "-o", str(out),
              "--no-drive", "--json", library=f"sim:{scenario}?pace=fast&duration_s=0.6")
     assert r.returncode == 0, r.stderr
-    ref = generate_words(scenario, 0.6)
-    dec = W.decode(ref)
-    assert len(dec.overflows) > 0
-    with Recording.open(out) as rec:
-        assert rec.words().tobytes() == ref.tobytes()
-        ov = rec.events_of("overflow")
-        assert ov["count"].tolist() == dec.overflows.count.tolist()
-    summary = json.loads(r.stdout.strip().splitlines()[-1])
-    assert summary["dropped_events"] == dec.dropped_events > 0
+    check_stall_recording(out, scenario, json.loads(r.stdout.strip().splitlines()[-1]))
 
 
 def test_sigint_through_nifpga_stops_cleanly(tmp_path):
