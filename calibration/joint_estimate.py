@@ -351,8 +351,7 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
             zr_now = zr_now - state["cross"].T
         # (a quasi-synchronous line weighs in the shifts' likelihood as if known to the
         # variance beside its order: counted at its size, it does not pull them)
-        lines = line_term(cov_scatter, zr_now,
-                          np.exp(2j * np.pi * np.outer(orders[idx], delta) / N), Vi0)
+        lines = line_term(cov_scatter, zr_now, phi[:, idx].T, Vi0)   # φ of these shifts
         stats["line_orders"] = int(np.count_nonzero(np.real(np.einsum("nkk->n", lines))))
         Vi_shift = np.linalg.inv(cov_r + lines) if stats["line_orders"] else Vi0
         delta = refine_shifts(delta, zr_now, orders[idx], Vi_shift, N)
