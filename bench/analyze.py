@@ -16,7 +16,8 @@ host path (fast pacing) into a temporary folder; then, best of --repeat runs eac
 ``real_time_factor`` = recording duration / (estimate + apply + orbit + probes + diagnose):
 the whole chain, calibrate + orbit + diagnose, as ``orbitrig diagnose`` runs it without
 ``--calibration``. Target: ≥ 50×. ``real_time_factor_with_table`` leaves the estimate out:
-the per-recording chain on a rig whose encoder has a table already.
+the per-recording chain on a rig whose encoder has a table already. ``estimate_share`` =
+estimate / (estimate + apply + orbit + probes + diagnose); target: ≤ 0.5.
 
     python bench/analyze.py [--duration S] [--repeat K] [--json]
 """
@@ -63,7 +64,7 @@ def main() -> None:
         est_holder["est"] = estimate_from_edges(rig, arrays.edges, arrays.start_tick,
                                                 arrays.clock_hz, method="joint", gaps=arrays.gaps)
 
-    t_est = best_of(_estimate, max(1, args.repeat // 2))
+    t_est = best_of(_estimate, args.repeat)
     table = make_table(est_holder["est"], rig)
     ang = {}
 
@@ -96,6 +97,7 @@ def main() -> None:
         "recording_s": dur,
         "real_time_factor": dur / (chain + t_est),
         "real_time_factor_with_table": dur / chain,
+        "estimate_share": t_est / (chain + t_est),
         "chain_s": chain,
         "chain_cpu_s": cpu_chain,
         "stages_s": {"read": t_read, "estimate": t_est, "apply": t_apply, "orbit": t_orbit,
@@ -115,7 +117,8 @@ def main() -> None:
                if k != "read"),
              f"  calibrate + orbit + diagnose (estimate+apply+orbit+probes+diagnose): "
              f"{1e3 * (chain + t_est):.1f} ms -> {results['real_time_factor']:.1f}× real time "
-             f"(target >= 50×)",
+             f"(target >= 50×); the estimate is {100 * results['estimate_share']:.0f} % of it "
+             f"(target <= 50 %)",
              f"  with a table already made (apply+orbit+probes+diagnose): {1e3 * chain:.1f} ms "
              f"-> {results['real_time_factor_with_table']:.1f}× real time",
              f"  (load average {results['load_average_1min']:.1f} on {os.cpu_count()} cores; "

@@ -28,6 +28,7 @@ there the bound is of the stationary model and errs high.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -86,6 +87,27 @@ def band_pool_same(x: np.ndarray, use: np.ndarray, band: int,
     return out
 
 
+def _bin_offsets(J: int) -> np.ndarray:
+    """The bin offsets −J … −1, 1 … J beside an integer order."""
+    return np.concatenate([np.arange(-J, 0), np.arange(1, J + 1)])
+
+
+@functools.lru_cache(maxsize=8)
+def _bin_kernel(M: int, J: int) -> np.ndarray:
+    """e^{−2πi j m/M} for the bin offsets j and the revolutions m (read-only)."""
+    out = np.exp(-2j * np.pi * np.outer(_bin_offsets(J), np.arange(M)) / M)
+    out.setflags(write=False)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _bin_twiddle(M: int, N: int, J: int) -> np.ndarray:
+    """e^{−2πi j i/(MN)} for the bin offsets j and the edges i of a revolution (read-only)."""
+    out = np.exp(-2j * np.pi * np.outer(_bin_offsets(J), np.arange(N)) / (M * N))
+    out.setflags(write=False)
+    return out
+
+
 def integer_order_density(tracks: Sequence[Track], revs: Revolutions,
                           bins: int = NEIGHBOUR_BINS) -> np.ndarray:
     """Covariance across the sensors of the synchronous averages' non-synchronous part, per order
@@ -104,20 +126,21 @@ def integer_order_density(tracks: Sequence[Track], revs: Revolutions,
     M = int(w.size)
     R = np.stack([per_revolution(tr.resid, rows, N) for tr, rows in zip(tracks, revs.rows)])
     J = int(max(1, min(bins, M // 4)))
-    js = np.concatenate([np.arange(-J, 0), np.arange(1, J + 1)])
+    js = _bin_offsets(J)
     # only the bins n·M + j of the record's DFT (x[m, i] at sample m·N + i):
     # X(nM + j) = Σ_i e^{-2πi n i/N} e^{-2πi j i/(MN)} Σ_m x[m, i] e^{-2πi j m/M}
-    E = np.exp(-2j * np.pi * np.outer(js, np.arange(M)) / M)            # (2J, M)
-    K = R.shape[0]
-    Rw = np.ascontiguousarray((R * w[None, :, None]).transpose(1, 0, 2)).reshape(M, K * N)
-    # two real matrix products (2J × M by M × K·N)
-    Y = (np.ascontiguousarray(E.real) @ Rw + 1j * (np.ascontiguousarray(E.imag) @ Rw)
-         ).reshape(js.size, K, N).transpose(1, 0, 2)
-    Y = Y * np.exp(-2j * np.pi * np.outer(js, np.arange(N)) / (M * N))[None]
-    V = scipy.fft.fft(Y, axis=-1, workers=1)[:, :, :n_ord].transpose(0, 2, 1)   # (K, n_ord, 2J)
-    freq = (np.arange(n_ord)[:, None] + js[None, :] / M)
-    V = V * np.exp(-2j * np.pi * np.asarray(revs.frac)[:, None, None] * freq[None] / N)
-    S: np.ndarray = np.einsum("knj,lnj->nkl", V, np.conj(V)) / js.size / float(w.sum()) ** 2
+    E = _bin_kernel(M, J) * w[None, :]                                     # (2J, M)
+    # two real matrix products (2J × M by M × N, for each sensor): (K, 2J, N)
+    Y = np.matmul(E.real, R) + 1j * np.matmul(E.imag, R)
+    Y *= _bin_twiddle(M, N, J)[None]
+    V = scipy.fft.fft(Y, axis=-1, workers=1)[:, :, :n_ord]                # (K, 2J, n_ord)
+    # each sensor's revolutions start frac edges into the common frame: a phase per frequency
+    # n + j/M, the product of one per order and one per bin offset
+    frac = np.asarray(revs.frac, dtype=np.float64)[:, None]
+    V *= np.exp(-2j * np.pi * frac * js[None, :] / (M * N))[:, :, None]
+    V *= np.exp(-2j * np.pi * frac * np.arange(n_ord)[None, :] / N)[:, None, :]
+    Vt = np.ascontiguousarray(V.transpose(2, 0, 1))                       # (n_ord, K, 2J)
+    S: np.ndarray = (Vt @ np.conj(Vt).transpose(0, 2, 1)) / js.size / float(w.sum()) ** 2
     return S
 
 
@@ -241,12 +264,12 @@ def signature_bound(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
         Sr = S[idx]
         scale = np.maximum(np.real(np.einsum("nkk->n", Sr)) / K, 1e-300)
         Sr = Sr + (BOUND_RIDGE * scale)[:, None, None] * np.eye(K)
-        tau2 = np.zeros(idx.size) if sensor_specific is None else np.asarray(
-            sensor_specific, dtype=np.float64)[idx]
-        var[:, idx] = ring_order_mse(Sr, phi, tau2).T
-        if K >= 2 and sensor_specific is None:
+        if sensor_specific is None:
             var[:, idx] = shift_nuisance_var(Sr, phi, ring_averages(tracks, revs)[:, idx].T,
                                              orders[idx], N).T
+        else:
+            tau2 = np.asarray(sensor_specific, dtype=np.float64)[idx]
+            var[:, idx] = ring_order_mse(Sr, phi, tau2).T
     weight = np.full(n_ord, 2.0)
     weight[:2] = 0.0
     if N % 2 == 0:

@@ -42,8 +42,8 @@ from orbitrig.calibration.revolution_average import (
 )
 from orbitrig.calibration.sensor_track import Track
 from orbitrig.calibration.spectral import irfft_rows, pole_orders, remove_low_orders, rfft_rows
-from orbitrig.calibration.uniform_angle import (eval_near_grid, from_uniform_rows, to_uniform_at,
-                                                to_uniform_rows)
+from orbitrig.calibration.uniform_angle import (STEP_TOL, eval_near_grid, from_uniform_rows,
+                                                to_uniform_at, to_uniform_rows)
 
 TWO_PI = 2.0 * math.pi
 
@@ -63,6 +63,10 @@ DENSITY_BAND = 2
 #: per revolution|, e.g. 17 % of order 2 at order 1.3 with 3.3 knots) beside the low orders;
 #: the second pass's residuals, fitted with the first estimate, are free of them
 DENSITY_PASSES = 2
+#: the resampling of a finite difference's neighbours (the order-1 term moved by 1e-5 rad)
+#: stops at this step (rad): their difference from the base, ~``eps``, is then known to
+#: 1e-6, beyond what the difference's own truncation keeps
+VARIANT_TOL = 1e-11
 #: ridge added to that covariance (fraction of its mean diagonal)
 COV_RIDGE = 1e-3
 #: an order whose averages hold, beyond the common ring, this many times the variance of the
@@ -112,9 +116,9 @@ def shift_objective(delta: np.ndarray, z: np.ndarray, n: np.ndarray, Vi: np.ndar
     Σ_n |φᴴV⁻¹z|² / φᴴV⁻¹φ (the ring profiled out; its maximum is the shifts'
     maximum-likelihood estimate). Returns (P,)."""
     phi = np.exp(2j * np.pi * n[None, :, None] * delta[:, None, :] / N)     # (P, n, K)
-    Viphi = np.einsum("nkl,pnl->pnk", Vi, phi)
-    num = np.abs(np.einsum("pnk,nk->pn", np.conj(Viphi), z)) ** 2
-    den = np.real(np.einsum("pnk,pnk->pn", np.conj(phi), Viphi))
+    Viphi = (Vi[None] @ phi[..., None])[..., 0]
+    num = np.abs(np.sum(np.conj(Viphi) * z[None], axis=2)) ** 2
+    den = np.real(np.sum(np.conj(phi) * Viphi, axis=2))
     out: np.ndarray = np.sum(num / np.maximum(den, 1e-300), axis=1)
     return out
 
@@ -243,23 +247,34 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
             common = np.mean(diff, axis=0)[None, :]
             disp = np.broadcast_to(means - common[:, to_own][0] + once,
                                    target.shape).reshape(-1, N)
-            prev = state.get("uniform_at")
-            start = None
-            if prev is not None and prev[0].shape == flat.shape:
-                start = prev[1] + (flat - prev[0])
-            h = to_uniform_at(flat, disp, 12, start)
-            if flat.shape[0] == K:
-                state["uniform_at"] = (flat, h)
+
+            def resample(v: np.ndarray, rows: slice, start: np.ndarray | None,
+                         tol: float) -> np.ndarray:
+                return to_uniform_at(v, disp[rows], 12, start, tol)
         else:
-            # the last pass resampled nearly the same targets (the backfitting moves them less
-            # each pass): its solution, moved by the change of target, starts the iteration
-            prev = state.get("uniform")
-            start = None
-            if prev is not None and prev[0].shape == flat.shape:
-                start = prev[1] + (flat - prev[0])
-            h = to_uniform_rows(flat, 12, start)
-            if flat.shape[0] == K:
-                state["uniform"] = (flat, h)
+            def resample(v: np.ndarray, rows: slice, start: np.ndarray | None,
+                         tol: float) -> np.ndarray:
+                return to_uniform_rows(v, 12, start, tol)
+
+        def warm(v: np.ndarray, base: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+            # a solution for nearly the same targets, moved by the change of target (the
+            # fixed point is the same; a few steps reach it)
+            reps = v.shape[0] // K
+            guess: np.ndarray = np.tile(base[1], (reps, 1)) + (v - np.tile(base[0], (reps, 1)))
+            return guess
+
+        # the last solution for the K sensors starts the solve (the backfitting moves the
+        # targets less each pass); the rows after the first K, a finite difference's
+        # neighbours, start from the first K and stop at VARIANT_TOL
+        prev = state.get("uniform")
+        head = slice(0, K)
+        h = resample(flat[head], head, None if prev is None else warm(flat[head], prev),
+                     STEP_TOL)
+        state["uniform"] = (flat[head], h)
+        if flat.shape[0] > K:
+            rest = slice(K, None)
+            h = np.concatenate([h, resample(flat[rest], rest, warm(flat[rest], (flat[head], h)),
+                                            VARIANT_TOL)])
         d = (h - flat).reshape(target.shape)
         offsets: np.ndarray = rfft_rows(d[..., rows_k, to_common]) * ramp
         return offsets
@@ -334,7 +349,8 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
         # the model at a1 and at a1 + ε, a1 + iε in one batch (finite-difference Jacobian)
         go = grid_offsets(np.stack([a1 * own1, (a1 + eps) * own1, (a1 + 1j * eps) * own1]))
         base = go[0]
-        cols = [((go[j] - base) / eps)[:, idx].T for j in (1, 2)]
+        jac = [(go[j] - base) / eps for j in (1, 2)]
+        cols = [jc[:, idx].T for jc in jac]
         r0 = (zbar0 + base)[:, idx].T
         Araw = np.array([[quad(ci, Mproj, cj) for cj in cols] for ci in cols])
         brhs = -np.array([quad(ci, Mproj, r0) for ci in cols])
@@ -343,7 +359,10 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
         except np.linalg.LinAlgError:
             break
         a1 = a1 + step[0] + 1j * step[1]
-        offsets = grid_offsets(a1 * own1)
+        # the model at the new a1 to first order, from the same differences (the next pass
+        # resamples it exactly): what that leaves out is ~1e-10 rad (measured on the paper
+        # bench: 6e-11 rad in the first pass, 2e-11 in the second)
+        offsets = base + step[0] * jac[0] + step[1] * jac[1]
     if refine and state["passes"] == 2:
         # (on the second pass's residuals: the first pass's speed fits still hold the signature)
         zr_now = (zbar0 + offsets)[:, idx].T
@@ -380,8 +399,17 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
     def solve(zr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Estimator L per ring order and the sensor-specific variance τ² (per order band) for
         the averages ``zr`` (n, K): τ² from what the common-ring model leaves beyond noise
-        (:func:`orbitrig.calibration.joint_kernels.ring_estimators`)."""
-        return ring_estimators(cov_r, phi_r, np.ascontiguousarray(zr), idx, ring, COV_BAND)
+        (:func:`orbitrig.calibration.joint_kernels.ring_estimators`), refined from its last
+        estimate by one step (the first time: TAU_STEPS steps from 0), so that over the
+        backfitting's passes it reaches the fixed point of that refinement."""
+        last = state.get("tau2")
+        if last is not None and last.shape == (idx.size,):
+            L, t2 = ring_estimators(cov_r, phi_r, np.ascontiguousarray(zr), idx, ring, COV_BAND,
+                                    last, 1)
+        else:
+            L, t2 = ring_estimators(cov_r, phi_r, np.ascontiguousarray(zr), idx, ring, COV_BAND)
+        state["tau2"] = t2
+        return L, t2
 
     def apply(L: np.ndarray, z: np.ndarray) -> np.ndarray:
         """L(n) z(n) per order, z (n, K)."""
@@ -419,7 +447,8 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
         beta = float(np.clip(num / den, -2.0, 2.0)) if den > 0 else 0.0
         cross = beta * x_raw
     state["cross"] = cross
-    L, tau2 = solve(zr - cross.T)
+    # the estimators of the last round serve the new term too: L depends on it only through τ²,
+    # and at the backfitting's fixed point the term no longer moves
     model = apply(L, zr - cross.T) + cross.T
     stats["cross_term_beta"] = beta
     stats["cross_term_rms_rad"] = float(np.sqrt(2.0 * np.sum(np.abs(cross) ** 2) / K) / N)

@@ -70,13 +70,15 @@ def _solve_weights(cov: np.ndarray, tau2: float, phi: np.ndarray, A: np.ndarray,
 
 @numba.njit(cache=True, nogil=True)
 def ring_estimators(cov: np.ndarray, phi: np.ndarray, z: np.ndarray, idx: np.ndarray,
-                    ring: np.ndarray, band: int) -> tuple[np.ndarray, np.ndarray]:
+                    ring: np.ndarray, band: int, tau2_start: np.ndarray | None = None,
+                    steps: int = TAU_STEPS) -> tuple[np.ndarray, np.ndarray]:
     """Linear estimators L(n) (n, K, K) of the sensors' signatures at the ring orders ``idx``
     from their averages ``z`` (n, K), and the sensor-specific variance τ² (n).
 
     Model per order: z = φ·G + s + ℓ with the ring's G free, sensor-specific parts s of
     variance τ² each and the averages' noise ℓ of covariance ``cov`` (n, K, K). τ² starts at 0
-    and is refined :data:`TAU_STEPS` times from what the common-ring fit leaves beyond noise,
+    (or at ``tau2_start``, a last estimate) and is refined ``steps`` times from what the
+    common-ring fit leaves beyond noise,
     r = A z with A = I − φgᴴ: (|r|² − Re tr(A cov Aᴴ)) / Σ|A|², pooled over the ring orders
     (``ring``: mask over all orders) within ±``band`` and only then kept ≥ 0 (clipping each
     order first would leave a positive τ² where there is none). Then, with V = cov + τ²I,
@@ -87,12 +89,12 @@ def ring_estimators(cov: np.ndarray, phi: np.ndarray, z: np.ndarray, idx: np.nda
     Vi = np.empty((K, K), np.complex128)
     g = np.empty(K, np.complex128)
     P = np.empty((K, K), np.complex128)
-    tau2 = np.zeros(n)
+    tau2 = np.zeros(n) if tau2_start is None else tau2_start.copy()
     full = np.zeros(n_ord)
     cs = np.zeros(n_ord + 1)
     wfull = np.zeros(n_ord)
     cw = np.zeros(n_ord + 1)
-    for _ in range(TAU_STEPS):
+    for _ in range(steps):
         for i in range(n):
             _solve_weights(cov[i], tau2[i], phi[i], A, Vi, g)
             shp = 0.0

@@ -20,6 +20,10 @@ PERIOD_TOLERANCE = 0.02
 #: orders of the expected revolution below which the period check never looks: the mean,
 #: order 1 and the speed fit's leftovers, none of which belong to the signature
 PERIOD_LOW_ORDER = 1.5
+#: revolutions the check looks at (the start of the run): motion that does not repeat every
+#: revolution averages out over the pairs of revolutions as 1/revolutions, already small at
+#: this many, and a longer stretch only costs time (its transforms grow with it)
+PERIOD_MAX_REVOLUTIONS = 32
 
 
 @dataclass(frozen=True)
@@ -86,7 +90,9 @@ def revolution_period(resid: np.ndarray, expected: int, pole_pairs: int = 0) -> 
     agreement is within :data:`PERIOD_TOLERANCE` of the best (a pattern that repeats every N
     edges repeats every 2N too); with ``pole_pairs``, a pattern that repeats every pole pair (a
     ring without pole-pitch errors) verifies nothing and passes."""
-    r = np.asarray(resid, dtype=np.float64)
+    # in single precision throughout (its rounding, ~1e-7 of the energy, is far below the
+    # tolerance on agreement)
+    r = np.asarray(resid, dtype=np.float32)
     n = r.size
     hi = min(2 * expected, n // 2)
     lo = max(expected // 2, 2)
@@ -100,8 +106,9 @@ def revolution_period(resid: np.ndarray, expected: int, pole_pairs: int = 0) -> 
     # linear (not circular) autocorrelation: any transform length ≥ 2n − 1
     m = scipy.fft.next_fast_len(2 * n - 1, real=True)
     f = scipy.fft.rfft(r, m, workers=1)
-    ac = irfft_rows(f * np.conj(f), m)[:n]
-    e = np.concatenate(([0.0], np.cumsum(r * r)))
+    ac = irfft_rows(f * np.conj(f), m)[:n].astype(np.float64)
+    r64 = r.astype(np.float64)
+    e = np.concatenate(([0.0], np.cumsum(r64 * r64)))
     lag = np.arange(n)
     norm = np.sqrt(np.maximum(e[n - lag] * (e[n] - e[lag]), 0.0))   # energies of the overlaps
     periods, which, lags = _lag_table(n, lo, hi)

@@ -21,7 +21,8 @@ from orbitrig.calibration.angle import (
 )
 from orbitrig.calibration.defaults import KNOTS_PER_REV
 from orbitrig.calibration.errors import EstimationError, TableMismatchError
-from orbitrig.calibration.period_check import PeriodCheck, fft_friendly_length, revolution_period
+from orbitrig.calibration.period_check import (PERIOD_MAX_REVOLUTIONS, PeriodCheck,
+                                                fft_friendly_length, revolution_period)
 from orbitrig.calibration.sensor_track import NominalFit, SensorEdges, nominal_fit
 from orbitrig.calibration.sequence import (
     CleanEdges,
@@ -81,9 +82,11 @@ def _prepare_sensor(name: str, edges: Edges, start_tick: int, clock_hz: float,
     nf = nominal_fit(t[lr], ec.count[lr], N, knots_per_rev)
     resid = nf.resid
     if check_period:
-        # on the longest stretch of the run with an FFT-friendly length (a little shorter): the
-        # check's transforms of an arbitrary length are slow
-        pc = revolution_period(resid[:fft_friendly_length(resid.size)], N, pole_pairs)
+        # on the run's first revolutions (at most PERIOD_MAX_REVOLUTIONS), cut to an
+        # FFT-friendly length (a little shorter): the check's transforms of an arbitrary length
+        # are slow
+        n_check = min(resid.size, PERIOD_MAX_REVOLUTIONS * N)
+        pc = revolution_period(resid[:fft_friendly_length(n_check)], N, pole_pairs)
         if not pc.ok:
             raise EstimationError(_period_message(name, pc))
     count, shifts = ec.count, [0] * len(runs)

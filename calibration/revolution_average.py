@@ -84,7 +84,9 @@ def common_revolutions(tracks: Sequence[Track], window: str, joint: bool) -> Rev
             if sel.sum() < N:
                 raise EstimationError(f"sensors '{ref.src.name}' and '{tr.src.name}' do not "
                                       "overlap in time by one revolution")
-            o = float(np.mean(ref.fit(tr.t[sel]) - tr.fit(tr.t[sel]))) * N / TWO_PI
+            # (a track's own fit at its edges is its residual plus the nominal angle)
+            o = float(np.mean(ref.fit(tr.t[sel]) - (tr.resid[sel] + tr.nominal[sel]))) \
+                * N / TWO_PI
             s = int(round(o))
             shifts.append(s)
             frac.append(o - s)

@@ -143,9 +143,9 @@ def _level0(src: SensorEdges, origin_count: int, direction: int) -> int | None:
 
 
 #: the backfitting's convergence (rad): what the passes still to come would move a correction;
-#: a thousandth of a µrad, against bounds of 0.09 µrad and more on the calibration sweep (a
-#: tighter one costs a pass in some runs and moves no figure of the sweep by 0.001 µrad)
-TOL_RAD = 1e-9
+#: five thousandths of a µrad, against bounds of 0.09 µrad and more on the calibration sweep
+#: (1e-9 costs a pass in most runs and moves no figure of the sweep by more than 0.001 µrad)
+TOL_RAD = 5e-9
 
 
 def _converged(change: float, previous: float, tol_rad: float) -> bool:
