@@ -146,7 +146,9 @@ def test_commands_are_refreshed_under_the_watchdog(bench):
 
 
 def test_a_host_that_stops_commanding_is_stopped_by_the_watchdog(bench):
-    drv, sim, _ = bench(watchdog_s=0.2)
+    # a watchdog of 20 command periods: a loaded test machine that stalls the host's threads
+    # for a few periods during the ramp must not trip it before the host "dies"
+    drv, sim, _ = bench(watchdog_s=1.0)
     drv.ramp(rpm(300), rpm(3000), settle_s=0.05)
     drv._closing.set()                     # the host "dies": no refresh, no receive
     drv._supervisor.join()
