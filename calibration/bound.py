@@ -130,8 +130,10 @@ def integer_order_density(tracks: Sequence[Track], revs: Revolutions,
     # only the bins n·M + j of the record's DFT (x[m, i] at sample m·N + i):
     # X(nM + j) = Σ_i e^{-2πi n i/N} e^{-2πi j i/(MN)} Σ_m x[m, i] e^{-2πi j m/M}
     E = _bin_kernel(M, J) * w[None, :]                                     # (2J, M)
-    # two real matrix products (2J × M by M × N, for each sensor): (K, 2J, N)
-    Y = np.matmul(E.real, R) + 1j * np.matmul(E.imag, R)
+    # one real matrix product per sensor (the kernel's real and imaginary rows stacked,
+    # contiguous so that it goes to BLAS: 4J × M by M × N): (K, 2J, N)
+    A = np.matmul(np.ascontiguousarray(np.concatenate([E.real, E.imag])), R)
+    Y = A[:, :js.size] + 1j * A[:, js.size:]
     Y *= _bin_twiddle(M, N, J)[None]
     V = scipy.fft.fft(Y, axis=-1, workers=1)[:, :, :n_ord]                # (K, 2J, n_ord)
     # each sensor's revolutions start frac edges into the common frame: a phase per frequency
