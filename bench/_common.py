@@ -9,7 +9,7 @@ import re
 import resource
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 # as the orbitrig command does (host/cli/__init__.py): one BLAS thread, set before numpy loads
@@ -81,6 +81,27 @@ def kept_up(r: dict, seconds: float) -> bool:
     + 1 s of wall time)."""
     kept_pace = r["capture_s"] >= 0.95 * seconds and r["wall_s"] <= seconds * 1.5 + 1.0
     return bool(r["overflow"] == 0 and r["dropped"] == 0 and kept_pace)
+
+
+def real_time_steps(scales: Iterable[float], seconds: float, run_one: Callable[[float], dict],
+                    label: Callable[[float], str], lines: list[str],
+                    extra: Callable[[dict], str] = lambda r: "") -> tuple[float, dict | None]:
+    """The real-time steps: ``run_one(k)`` for each scale k in order until one does not keep
+    up (:func:`kept_up`), a report line for each (``label(k)``, the stream figures, then
+    ``extra(r)``); the highest k passed and its results."""
+    best_k, best = 0.0, None
+    for k in scales:
+        r = run_one(k)
+        ok = kept_up(r, seconds)
+        lines.append(f"{label(k)}: {r['stream_words_per_s'] / 1e6:.3f} M words/s "
+                     f"({r['stream_words_per_s'] / PAPER_RATE:.1f}x paper), overflow "
+                     f"{r['overflow']} (dropped {r['dropped']}), host FIFO peak "
+                     f"{100 * r['fifo_peak']:.1f} %, capture {r['capture_s']:.2f} s in "
+                     f"{r['wall_s']:.2f} s wall{extra(r)}: " + ("ok" if ok else "FAILED"))
+        if not ok:
+            break
+        best_k, best = k, r
+    return best_k, best
 
 
 def rss_mb() -> float:

@@ -41,7 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench._common import PAPER_RATE, kept_up, parser, report, rss_mb, scaled  # noqa: E402
+from bench._common import PAPER_RATE, parser, real_time_steps, report, rss_mb, scaled  # noqa: E402
 from orbitrig.fpga.registers import DMA_FIFO_NAME  # noqa: E402
 from orbitrig.host.acquire import configure, record  # noqa: E402
 from orbitrig.fpga.bitfile import write_bitfile  # noqa: E402
@@ -173,34 +173,18 @@ def main() -> None:
                      f" through the host {fast['words_per_s'] / 1e6:.2f} M words/s "
                      f"({fast['words_per_s'] / base:.2f} of the emulator alone), overflow "
                      f"{fast['overflow']}")
-        best_k, best = 0.0, None
-        for k in (float(x) for x in args.scales.split(",")):
-            r = recorded(scaled(k, tmp), tmp / f"rt{k:g}.h5", args.seconds, "realtime")
-            ok = kept_up(r, args.seconds)
-            lines.append(f"real time x{k:g}: {r['stream_words_per_s'] / 1e6:.3f} M words/s "
-                         f"({r['stream_words_per_s'] / PAPER_RATE:.1f}x paper), overflow "
-                         f"{r['overflow']} (dropped {r['dropped']}), host FIFO peak "
-                         f"{100 * r['fifo_peak']:.1f} %, capture {r['capture_s']:.2f} s in "
-                         f"{r['wall_s']:.2f} s wall, CPU board thread {r['reader_cpu_s']:.2f} s "
-                         f"(emulator inside), recorder {r['recorder_cpu_s']:.2f} s: "
-                         + ("ok" if ok else "FAILED"))
-            if not ok:
-                break
-            best_k, best = k, r
+        scales = [float(x) for x in args.scales.split(",")]
+        best_k, best = real_time_steps(
+            scales, args.seconds,
+            lambda k: recorded(scaled(k, tmp), tmp / f"rt{k:g}.h5", args.seconds, "realtime"),
+            lambda k: f"real time x{k:g}", lines,
+            lambda r: f", CPU board thread {r['reader_cpu_s']:.2f} s (emulator inside), recorder "
+                      f"{r['recorder_cpu_s']:.2f} s")
         bitfile = write_bitfile(tmp / "core.lvbitx")
-        ni_k, ni_best = 0.0, None
-        for k in (float(x) for x in args.scales.split(",")):
-            r = recorded_nifpga(scaled(k, tmp), tmp / f"ni{k:g}.h5", bitfile, args.seconds)
-            ok = kept_up(r, args.seconds)
-            lines.append(f"real time through nifpga (RIO0) x{k:g}: "
-                         f"{r['stream_words_per_s'] / 1e6:.3f} M words/s "
-                         f"({r['stream_words_per_s'] / PAPER_RATE:.1f}x paper), overflow "
-                         f"{r['overflow']} (dropped {r['dropped']}), host FIFO peak "
-                         f"{100 * r['fifo_peak']:.1f} %, capture {r['capture_s']:.2f} s in "
-                         f"{r['wall_s']:.2f} s wall: " + ("ok" if ok else "FAILED"))
-            if not ok:
-                break
-            ni_k, ni_best = k, r
+        ni_k, ni_best = real_time_steps(
+            scales, args.seconds,
+            lambda k: recorded_nifpga(scaled(k, tmp), tmp / f"ni{k:g}.h5", bitfile, args.seconds),
+            lambda k: f"real time through nifpga (RIO0) x{k:g}", lines)
         reads = read_ns_per_word(bitfile)
         reads.update(decode_ns_per_word())
         np_ns, list_ns = reads["nifpga_read_ns_per_word"], reads["nifpga_list_read_ns_per_word"]

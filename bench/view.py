@@ -30,7 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench._common import PAPER_RATE, SCENARIO, kept_up, parser, report, scaled  # noqa: E402
+from bench._common import PAPER_RATE, SCENARIO, parser, real_time_steps, report, scaled  # noqa: E402
 from orbitrig.host.acquire import record  # noqa: E402
 
 VIEW = [sys.executable, "-c", "import sys; from orbitrig.host.cli import main; sys.exit(main())",
@@ -141,22 +141,11 @@ def run(scn: Path, out: Path, seconds: float, pace: str, view: bool) -> dict:
 def steps(tmp: Path, scales: list[float], seconds: float, view: bool, lines: list[str]
           ) -> tuple[float, dict | None]:
     """The real-time steps; the highest k passed and its results."""
-    best_k, best = 0.0, None
-    for k in scales:
-        r = run(scaled(k, tmp), tmp / f"rt{k:g}.h5", seconds, "realtime", view)
-        ok = kept_up(r, seconds)
-        lines.append(f"real time x{k:g} {'with' if view else 'without'} the viewer: "
-                     f"{r['stream_words_per_s'] / 1e6:.3f} M words/s "
-                     f"({r['stream_words_per_s'] / PAPER_RATE:.1f}x paper), overflow "
-                     f"{r['overflow']} (dropped {r['dropped']}), host FIFO peak "
-                     f"{100 * r['fifo_peak']:.1f} %, capture {r['capture_s']:.2f} s in "
-                     f"{r['wall_s']:.2f} s wall"
-                     + (f", {r['update_hz']:.2f} view updates/s" if view else "")
-                     + (": ok" if ok else ": FAILED"))
-        if not ok:
-            break
-        best_k, best = k, r
-    return best_k, best
+    return real_time_steps(
+        scales, seconds, lambda k: run(scaled(k, tmp), tmp / f"rt{k:g}.h5", seconds, "realtime",
+                                       view),
+        lambda k: f"real time x{k:g} {'with' if view else 'without'} the viewer", lines,
+        lambda r: f", {r['update_hz']:.2f} view updates/s" if view else "")
 
 
 def main() -> None:
