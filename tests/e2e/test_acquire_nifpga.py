@@ -9,7 +9,6 @@ own stream is pinned to.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import platform
 import signal
@@ -23,7 +22,7 @@ import numpy as np
 from orbitrig.fpga.bitfile import write_bitfile
 from orbitrig.host.recording import Recording
 from orbitrig.sim.emulation import generate_words
-from tests.e2e.test_acquire import check_stall_recording, stall_scenario
+from tests.e2e.test_acquire import _json, _wait_for_start, check_stall_recording, stall_scenario
 from tests.orbitrig_command import ORBITRIG
 from tests.sim.test_stream_pinned import VARIANTS
 
@@ -52,7 +51,7 @@ def test_rio0_through_nifpga_records_the_pinned_stream(tmp_path):
     r = _run("acquire", "--rig", str(_rig(tmp_path)), "--resource", "RIO0", "-o", str(out),
              "--no-drive", "--json", library=f"sim:{SCENARIO}?duration_s=2")
     assert r.returncode == 0, r.stderr
-    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    summary = _json(r.stdout)
     assert summary["resource"] == "RIO0" and summary["stop_reason"] == "source_end"
     assert summary["overflow_events"] == 0 and summary["error"] is None
     ref = generate_words(SCENARIO, 2.0)
@@ -67,7 +66,7 @@ def test_rio0_through_nifpga_records_the_pinned_stream(tmp_path):
     info = subprocess.run([*ORBITRIG, "info", str(out), "--json"], capture_output=True,
                           text=True, timeout=60, cwd=ROOT)
     assert info.returncode == 0, info.stderr
-    got = json.loads(info.stdout.strip().splitlines()[-1])
+    got = _json(info.stdout)
     assert got["words"] == ref.size and got["source"] == "RIO0"
 
 
@@ -99,7 +98,7 @@ def test_host_stall_overflow_through_nifpga(tmp_path):
     r = _run("acquire", "--rig", str(_rig(tmp_path)), "--resource", "RIO0", "-o", str(out),
              "--no-drive", "--json", library=f"sim:{scenario}?pace=fast&duration_s=0.6")
     assert r.returncode == 0, r.stderr
-    check_stall_recording(out, scenario, json.loads(r.stdout.strip().splitlines()[-1]))
+    check_stall_recording(out, scenario, _json(r.stdout))
 
 
 def test_sigint_through_nifpga_stops_cleanly(tmp_path):
@@ -110,9 +109,7 @@ def test_sigint_through_nifpga_stops_cleanly(tmp_path):
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
                          env=env)
     try:
-        t0 = time.monotonic()
-        while not out.exists() and time.monotonic() - t0 < 60 and p.poll() is None:
-            time.sleep(0.05)
+        _wait_for_start(out, p)
         time.sleep(1.5)
         p.send_signal(signal.SIGINT)
         stdout, stderr = p.communicate(timeout=60)
@@ -120,7 +117,7 @@ def test_sigint_through_nifpga_stops_cleanly(tmp_path):
         if p.poll() is None:
             p.kill()
     assert p.returncode == 0, stderr
-    assert json.loads(stdout.strip().splitlines()[-1])["stop_reason"] == "interrupted"
+    assert _json(stdout)["stop_reason"] == "interrupted"
     with Recording.open(out) as rec:
         assert rec.complete and rec.verify() == []
         w = rec.words()
