@@ -16,6 +16,18 @@ ROOT = Path(__file__).resolve().parents[2]
 RIG_PATH = ROOT / "examples" / "paper-bench-rig.toml"
 
 
+def rig_file(tmp_path: Path, channel: str, ports: dict[str, str] | None = None) -> Path:
+    """The paper bench's rig file in ``tmp_path`` with its drive on CAN ``channel`` and the
+    sensors named in ``ports`` on those serial ports."""
+    text = RIG_PATH.read_text().replace('can_channel = "orbitrig-drive"',
+                                        f'can_channel = "{channel}"')
+    for name, port in (ports or {}).items():
+        text = text.replace(f'name = "{name}"\n', f'name = "{name}"\nport = "{port}"\n', 1)
+    p = tmp_path / "rig.toml"
+    p.write_text(text)
+    return p
+
+
 @pytest.fixture(scope="session")
 def rig() -> Rig:
     """The paper's bench rig file."""

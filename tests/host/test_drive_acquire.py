@@ -14,17 +14,7 @@ from orbitrig.host.drive_can import RAD_S_PER_RPM
 from orbitrig.host.drive_telemetry import decode_status_word, status_word
 from orbitrig.host.recording import Recording
 from orbitrig.sim import icmq_chip as S
-from tests.host.conftest import RIG_PATH
-
-
-def rig_file(tmp_path, channel, ports=None):
-    text = RIG_PATH.read_text().replace('can_channel = "orbitrig-drive"',
-                                        f'can_channel = "{channel}"')
-    for name, port in (ports or {}).items():
-        text = text.replace(f'name = "{name}"\n', f'name = "{name}"\nport = "{port}"\n', 1)
-    p = tmp_path / "rig.toml"
-    p.write_text(text)
-    return p
+from tests.host.conftest import RIG_PATH, rig_file
 
 
 def test_status_word_round_trip():

@@ -22,7 +22,7 @@ from orbitrig.host.drive_select import make_drive, start_simulated
 from orbitrig.host.drive_telemetry import DriveHook, TelemetryRecorder, decode_status_word
 from orbitrig.host.errors import DriveBusError, DriveError, DriveFault, DriveHeartbeatLost
 from orbitrig.host.recording import Recording
-from tests.host.conftest import RIG_PATH
+from tests.host.conftest import RIG_PATH, rig_file
 
 WAIT_S = 20.0      # generous: reached only when something is broken
 
@@ -283,11 +283,7 @@ def test_no_node_and_a_wrong_eds_are_one_line_errors(tmp_path):
 
 def _rig(tmp_path, channel):
     from orbitrig.fpga.rig import Rig
-    text = RIG_PATH.read_text().replace('can_channel = "orbitrig-drive"',
-                                        f'can_channel = "{channel}"')
-    p = tmp_path / "rig.toml"
-    p.write_text(text)
-    return Rig.from_toml(p)
+    return Rig.from_toml(rig_file(tmp_path, channel))
 
 
 @pytest.mark.parametrize("trouble", ["fault", "heartbeat"])
@@ -331,9 +327,7 @@ def test_trouble_during_a_recording_is_an_event_and_a_clear_error(fake_backend, 
 
 
 def test_acquire_speed_with_a_cia402_drive(fake_backend, tmp_path, capsys):
-    rig = tmp_path / "rig.toml"
-    rig.write_text(RIG_PATH.read_text().replace('can_channel = "orbitrig-drive"',
-                                                f'can_channel = "c402-a-{uuid.uuid4().hex[:6]}"'))
+    rig = rig_file(tmp_path, f"c402-a-{uuid.uuid4().hex[:6]}")
     out = tmp_path / "rec.h5"
     rc = main(["acquire", "--rig", str(rig), "--resource", "fake:x", "-o", str(out), "-q",
                "-O", "duration_s=0.3", "--speed", "450", "--accel", "3000", "--settle-s", "0.1",
