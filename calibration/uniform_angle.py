@@ -81,14 +81,6 @@ def eval_near_grid_with_slope(spec: np.ndarray, delta: np.ndarray, N: int
     return _taylor_sums(spec, delta, N, True)
 
 
-@functools.lru_cache(maxsize=8)
-def _derivative_multipliers(N: int) -> np.ndarray:
-    """i·n for the orders n of N samples (read-only)."""
-    out = 1j * np.arange(N // 2 + 1)
-    out.setflags(write=False)
-    return out
-
-
 #: a row of the resampling has converged when its last step is below this (rad)
 STEP_TOL = 1e-14
 
@@ -102,7 +94,7 @@ def _first_order_inverse(r: np.ndarray, d: np.ndarray, N: int) -> np.ndarray:
     As the step of the resampling's fixed point, it leaves an error of order (n·d)² where
     the plain step leaves n·d: measured on the joint estimator's averages, 6 steps reach
     1e-14 rad where 12 plain ones reach 1e-12."""
-    dr = irfft_rows(_derivative_multipliers(N) * rfft_rows(r), N)
+    dr = irfft_rows(_taylor_multipliers(N // 2 + 1)[1] * rfft_rows(r), N)    # (i·n) r̂
     out: np.ndarray = r - d * dr
     return out
 
