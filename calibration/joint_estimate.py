@@ -238,6 +238,7 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
         once = np.real(amp[..., None] * np.exp(1j * grid))
         target = means + once
         flat = target.reshape(-1, N)
+        disp = None
         if "c_own" in state:
             # the edges sit where the signature puts them, not where the averages' whole
             # content would: with the last pass's estimate as their displacement, a
@@ -248,13 +249,11 @@ def combine_joint(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
             disp = np.broadcast_to(means - common[:, to_own][0] + once,
                                    target.shape).reshape(-1, N)
 
-            def resample(v: np.ndarray, rows: slice, start: np.ndarray | None,
-                         tol: float) -> np.ndarray:
-                return to_uniform_at(v, disp[rows], 12, start, tol)
-        else:
-            def resample(v: np.ndarray, rows: slice, start: np.ndarray | None,
-                         tol: float) -> np.ndarray:
+        def resample(v: np.ndarray, rows: slice, start: np.ndarray | None,
+                     tol: float) -> np.ndarray:
+            if disp is None:
                 return to_uniform_rows(v, 12, start, tol)
+            return to_uniform_at(v, disp[rows], 12, start, tol)
 
         def warm(v: np.ndarray, base: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
             # a solution for nearly the same targets, moved by the change of target (the
