@@ -19,11 +19,15 @@ M_eff φᴴ S⁻¹ φ, of s_k(n) M_eff / S_kk(n); the speed fit's nuisance param
 follow, and the mean and order 1 are unobservable (excluded). The bound of sensor k's per-edge
 RMS error is Parseval's sum of these variances over the orders 2 … N/2.
 
-S(n) is measured on the recording: the scatter of the one-revolution spectra of the final
-residuals about their mean, pooled over the neighbouring orders of the same kind
-(``BOUND_BAND`` each side). A strong line of motion away from the integer orders (a defect's
-harmonics) is counted by that scatter in full although the long average rejects most of it, so
-there the bound is of the stationary model and errs high.
+S(n) is measured on the recording: the cross-power of the record's DFT in the bins beside the
+order's own (``NEIGHBOUR_BINS`` each side, :func:`integer_order_density`), which hold the same
+non-synchronous content with the same leakage. Its shape across the sensors is pooled over the
+neighbouring orders of the same kind whose covariance is alike (``BOUND_BAND`` each side, trace
+within ``POOL_SIMILAR``); its size stays the order's own (:func:`band_pool_same`). Content
+falling steeply towards an order from one side of its bins is overstated there, and the bound
+errs high. θ0 is independent of the radial motion: at the orders where θ0 dominates S, their
+measured coupling (chance, from a few bins) is not counted
+(:func:`decouple_rotation`).
 """
 
 from __future__ import annotations
@@ -47,6 +51,11 @@ NEIGHBOUR_BINS = 8
 POOL_SIMILAR = 10.0
 #: ridge added to S(n) (fraction of its mean diagonal): keeps an exactly singular scatter finite
 BOUND_RIDGE = 1e-9
+#: an order whose covariance's dominant direction holds more than 1 − this of the power along
+#: θ0's (1, …, 1), at least ``THETA0_DOMINANCE`` times the next eigenvalue, has θ0 dominant:
+#: its coupling with the radial motion is not counted (:func:`decouple_rotation`)
+THETA0_ALIGN = 1e-2
+THETA0_DOMINANCE = 10.0
 
 
 @dataclass(frozen=True)
@@ -63,13 +72,17 @@ class SignatureBound:
 
 def band_pool_same(x: np.ndarray, use: np.ndarray, band: int,
                    similar: float = POOL_SIMILAR) -> np.ndarray:
-    """Mean of the covariances ``x`` (n_ord, K, K) over the orders within ±band where ``use``
-    holds, for the orders where it holds (others keep their own value); a neighbour whose
-    trace differs from the order's own by more than the factor ``similar`` is left out (a
-    strong line or a fluctuation at one order must not spread into its quiet neighbours, nor
-    they dilute it)."""
+    """The covariances ``x`` (n_ord, K, K) pooled over the orders within ±band where ``use``
+    holds, for the orders where it holds (others keep their own value): the mean over those
+    orders, scaled to the order's own trace. A neighbour whose trace differs from the order's
+    own by more than the factor ``similar`` is left out (a strong line or a fluctuation at one
+    order must not spread into its quiet neighbours, nor they dilute it). The pooling serves
+    the covariance's shape across the sensors; its size stays the order's own, which a mean
+    over a resonance (the orbit's vibration) or a leakage skirt would bias: at a peak towards
+    the quieter neighbours (at 1500 rpm the 120 Hz vibration sits at order 4.8, and eight runs
+    give an error 1.26 times such a bound, 1.08 times the order's own)."""
     n_ord = x.shape[0]
-    tr = np.real(np.einsum("nkk->n", x)) if x.ndim == 3 else np.abs(x)
+    tr = np.real(np.einsum("nkk->n", x))
     out = x.copy()
     idx = np.flatnonzero(use)
     acc = np.zeros((idx.size,) + x.shape[1:], dtype=x.dtype)
@@ -81,9 +94,48 @@ def band_pool_same(x: np.ndarray, use: np.ndarray, band: int,
         ok &= use[jj]
         ratio = tr[jj] / np.maximum(tr[idx], 1e-300)
         ok &= (ratio <= similar) & (ratio >= 1.0 / similar)
-        acc += np.where(ok.reshape((-1,) + (1,) * (x.ndim - 1)), x[jj], 0.0)
+        acc += np.where(ok[:, None, None], x[jj], 0.0)
         cnt += ok
-    out[idx] = acc / np.maximum(cnt, 1).reshape((-1,) + (1,) * (x.ndim - 1))
+    mean = acc / np.maximum(cnt, 1)[:, None, None]
+    size = tr[idx] / np.maximum(np.real(np.einsum("nkk->n", mean)), 1e-300)
+    out[idx] = mean * np.where(cnt > 0, size, 1.0)[:, None, None]
+    return out
+
+
+def decouple_rotation(S: np.ndarray, delta: np.ndarray, N: int,
+                      align: float = THETA0_ALIGN, dominance: float = THETA0_DOMINANCE
+                      ) -> np.ndarray:
+    """The covariances ``S`` (n, K, K, common shaft-angle frame) with the coupling between the
+    common rotation θ0 and the radial motion removed where θ0 dominates.
+
+    In the motion's coordinates (θ0 along (1, …, 1); X and Y along sin θ_k and cos θ_k,
+    θ_k = 2π δ_k/N from the ring shifts ``delta`` in edges: a common offset or sign leaves that
+    span unchanged) the blocks that couple θ0 with X and Y are set to zero at the orders whose
+    dominant direction is θ0's (within ``align`` of its power, at least ``dominance`` times the
+    next eigenvalue); elsewhere ``S`` is kept. There the offset of the measured direction from
+    (1, …, 1) is the misplacement of an estimate from a few bins, not a separation: counted,
+    it would make a ring that looks like θ0 (order 3 on sensors at 0/120/240°) seem separable
+    from it. Fewer than three sensors, or sensors whose columns are not independent: ``S``
+    unchanged."""
+    K = S.shape[-1]
+    if K < 3 or S.shape[0] == 0:
+        return S
+    th = 2.0 * np.pi * np.asarray(delta, dtype=np.float64) / N
+    A = np.stack([np.ones(K), np.sin(th), np.cos(th)], axis=1).astype(np.complex128)
+    if np.linalg.cond(A) > 1e6:
+        return S
+    lam, vec = np.linalg.eigh(S)
+    along = np.abs(np.sum(vec[:, :, -1], axis=1)) ** 2 / K          # |<v, 1/√K>|²
+    use = (along > 1.0 - align) & (lam[:, -1] >= dominance * np.maximum(lam[:, -2], 1e-300))
+    if not use.any():
+        return S
+    Ap = np.linalg.pinv(A)
+    Sm = Ap @ S[use] @ np.conj(Ap.T)                             # motion coordinates
+    C = np.zeros_like(Sm)
+    C[:, 0, 1:] = Sm[:, 0, 1:]
+    C[:, 1:, 0] = Sm[:, 1:, 0]
+    out = S.copy()
+    out[use] = S[use] - A @ C @ np.conj(A.T)
     return out
 
 
@@ -263,7 +315,7 @@ def signature_bound(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
     if delta is not None and K >= 2:
         idx = np.flatnonzero(ring)
         phi = np.exp(2j * np.pi * np.outer(orders[idx], np.asarray(delta)) / N)   # (n, K)
-        Sr = S[idx]
+        Sr = decouple_rotation(S[idx], np.asarray(delta), N)
         scale = np.maximum(np.real(np.einsum("nkk->n", Sr)) / K, 1e-300)
         Sr = Sr + (BOUND_RIDGE * scale)[:, None, None] * np.eye(K)
         if sensor_specific is None:
