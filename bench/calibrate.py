@@ -30,7 +30,8 @@ examples/ring44.toml (``--quick``: a subset for development). Per point: ``error
 joint error, RMS over the sensors and over ``--seeds`` emulated runs), ``crlb_rms_rad`` (the
 bound, likewise), ``uncertainty_rms_rad``, their ratio ``efficiency_ratio`` (error / bound) and
 ``runtime_s`` (emulation and estimate); over the sweep ``worst_efficiency_ratio`` and
-``sweep_runtime_s``.
+``sweep_runtime_s``. ``--seeds`` is 2 by default: the bound is of the mean square, and at a
+point whose error sits in a few orders one run's ratio scatters by ±25 %.
 
     python bench/calibrate.py [--duration S] [--repeat K] [--no-physics] [--json]
     python bench/calibrate.py --sweep [--quick] [--seeds K] [--json]
@@ -237,7 +238,8 @@ def main() -> None:
     p.add_argument("--sweep", action="store_true",
                    help="the estimate against its bound over the sweep (see the docstring)")
     p.add_argument("--quick", action="store_true", help="with --sweep: a subset of the points")
-    p.add_argument("--seeds", type=int, default=1, help="with --sweep: runs per point (1)")
+    p.add_argument("--seeds", type=int, default=2,
+                   help="with --sweep: runs per point (2; one run's ratio scatters by ±25 %%)")
     p.add_argument("--duration", type=float, default=10.0, help="emulated seconds (default 10)")
     p.add_argument("--no-physics", action="store_true", help="skip the physics-model recordings")
     p.add_argument("--repeat", type=int, default=3, help="runs per timing, best kept (3)")
