@@ -314,8 +314,9 @@ def signature_bound(tracks: Sequence[Track], revs: Revolutions, pole_pairs: int,
     var[:, 2:] = diag[2:].T
     if delta is not None and K >= 2:
         idx = np.flatnonzero(ring)
-        phi = np.exp(2j * np.pi * np.outer(orders[idx], np.asarray(delta)) / N)   # (n, K)
-        Sr = decouple_rotation(S[idx], np.asarray(delta), N)
+        shifts = np.asarray(delta, dtype=np.float64)
+        phi = np.exp(2j * np.pi * np.outer(orders[idx], shifts) / N)   # (n, K)
+        Sr = decouple_rotation(S[idx], shifts, N)
         scale = np.maximum(np.real(np.einsum("nkk->n", Sr)) / K, 1e-300)
         Sr = Sr + (BOUND_RIDGE * scale)[:, None, None] * np.eye(K)
         if sensor_specific is None:

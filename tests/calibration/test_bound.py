@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from orbitrig.calibration.bound import decouple_rotation
+from orbitrig.calibration.bound import band_pool_same, decouple_rotation
 
 N = 704
 K = 3
@@ -87,8 +87,6 @@ def test_two_sensors_or_coincident_ones_are_unchanged() -> None:
 def test_pooling_keeps_each_orders_size_and_averages_the_shape() -> None:
     # a resonance: the size peaks at order 5, the shape (one fixed pattern) is the same at every
     # order but is measured with scatter; pooling averages the scatter, not the peak
-    from orbitrig.calibration.bound import band_pool_same
-
     rng = np.random.default_rng(12)
     n_ord = 12
     size = 1.0 / (1.0 + (np.arange(n_ord) - 5.0) ** 2)
